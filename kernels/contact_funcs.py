@@ -1,0 +1,246 @@
+"""Small laws and geometric helpers of the contact model, shared by the contact kernels (``@wp.func``).
+
+Units: mm, N, MPa, rad. The femoral surface is queried in the femoral frame; the inlay node ``x`` is in
+the tibial frame and the femoral material point that coincides with it has femoral coordinates
+``y = R^T (x - t)``.
+
+The femoral surface near the node is represented by its *osculating quadric* at the foot point ``c``
+(Phong-tessellated point of the closest face), with the smooth normal ``n`` and the face's shape operator
+``S``: ``phi(y) = n . (y - c) + 1/2 (y - c)^T S (y - c)`` approximates the signed distance (positive
+outside the femur). At the foot point the quadric gives the distance itself; its gradient ``n + S d``
+and Hessian ``S`` give the contact stiffness its curvature term, without which Newton's method on a
+conforming joint converges slowly.
+"""
+
+from __future__ import annotations
+
+import warp as wp
+
+vec6d = wp.types.vector(length=6, dtype=wp.float64)
+mat66d = wp.types.matrix(shape=(6, 6), dtype=wp.float64)
+mat63d = wp.types.matrix(shape=(6, 3), dtype=wp.float64)
+mat36d = wp.types.matrix(shape=(3, 6), dtype=wp.float64)
+
+LAW_LINEAR = wp.constant(0)
+LAW_LOG = wp.constant(1)
+#: Fraction of the thickness beyond which the logarithmic law continues linearly (it is singular at 1).
+LOG_LAW_CAP = wp.constant(wp.float64(0.9))
+
+# Layout of the contact parameter array (every model parameter is an array element, never a Python
+# float, so that it can carry a gradient):
+P_MODULUS = wp.constant(0)  # confined modulus K = (1 - nu) E / ((1 + nu)(1 - 2 nu)) [MPa]
+P_FRICTION = wp.constant(1)  # Coulomb friction coefficient [-]
+P_SLIP = wp.constant(2)  # friction regularisation slip [mm]
+CONTACT_PARAM_COUNT = 3
+
+
+@wp.func
+def foundation_pressure(g: wp.float64, h: wp.float64, modulus: wp.float64, law: int) -> wp.vec2d:
+    """Pressure [MPa] and its derivative [MPa/mm] of the elastic foundation at penetration ``g`` [mm].
+
+    ``law`` 0: linear, ``p = K g / h``. ``law`` 1: Blankevoort (1991) logarithmic law
+    ``p = -K ln(1 - g / h)``, continued linearly beyond ``g / h = 0.9``. Zero for ``g <= 0``.
+    """
+    zero = wp.float64(0.0)
+    if g <= zero:
+        return wp.vec2d(zero, zero)
+    if law == LAW_LINEAR:
+        return wp.vec2d(modulus * g / h, modulus / h)
+    r = g / h
+    one = wp.float64(1.0)
+    if r < LOG_LAW_CAP:
+        return wp.vec2d(-modulus * wp.log(one - r), modulus / (h * (one - r)))
+    p_cap = -modulus * wp.log(one - LOG_LAW_CAP)
+    slope = modulus / (h * (one - LOG_LAW_CAP))
+    return wp.vec2d(p_cap + slope * (g - LOG_LAW_CAP * h), slope)
+
+
+@wp.func
+def barycentric(y: wp.vec3d, p0: wp.vec3d, p1: wp.vec3d, p2: wp.vec3d) -> wp.vec3d:
+    """Barycentric coordinates of the projection of ``y`` onto the plane of triangle (p0, p1, p2)."""
+    e1 = p1 - p0
+    e2 = p2 - p0
+    w = y - p0
+    d00 = wp.dot(e1, e1)
+    d01 = wp.dot(e1, e2)
+    d11 = wp.dot(e2, e2)
+    d20 = wp.dot(w, e1)
+    d21 = wp.dot(w, e2)
+    den = d00 * d11 - d01 * d01
+    b1 = (d11 * d20 - d01 * d21) / den
+    b2 = (d00 * d21 - d01 * d20) / den
+    return wp.vec3d(wp.float64(1.0) - b1 - b2, b1, b2)
+
+
+@wp.func
+def clamp_barycentric(b: wp.vec3d) -> wp.vec3d:
+    """Clamp barycentric coordinates to the triangle and renormalise."""
+    zero = wp.float64(0.0)
+    c = wp.vec3d(wp.max(b[0], zero), wp.max(b[1], zero), wp.max(b[2], zero))
+    s = c[0] + c[1] + c[2]
+    return c / s
+
+
+@wp.struct
+class FemurPatch:
+    """Osculating quadric of the femoral surface near a query point (femoral frame)."""
+
+    point: wp.vec3d  # Phong-tessellated foot point c [mm]
+    normal: wp.vec3d  # smooth unit outward normal n
+    shape: wp.mat33d  # shape operator S [1/mm]
+
+
+@wp.func
+def femur_patch(
+    face: int,
+    bary: wp.vec3d,
+    verts: wp.array(dtype=wp.vec3d),
+    cnormals: wp.array(dtype=wp.vec3d),
+    faces: wp.array(dtype=wp.vec3i),
+    curvature: wp.array(dtype=wp.mat33d),
+) -> FemurPatch:
+    """Foot point, smooth normal and shape operator at barycentric ``bary`` of ``face``.
+
+    The foot point is the Phong tessellation (Boubekeur & Alexa 2008) of the flat point: the flat point
+    projected onto the three vertex tangent planes and blended, which removes most of the faceting
+    error (the flat face lies inside a convex surface by ``l^2 / 8R``).
+    """
+    tri = faces[face]
+    p0 = verts[tri[0]]
+    p1 = verts[tri[1]]
+    p2 = verts[tri[2]]
+    # corner normals, stored face by face (3 per face), split across creases
+    n0 = cnormals[3 * face + 0]
+    n1 = cnormals[3 * face + 1]
+    n2 = cnormals[3 * face + 2]
+    flat = bary[0] * p0 + bary[1] * p1 + bary[2] * p2
+    c = (
+        bary[0] * (flat - wp.dot(flat - p0, n0) * n0)
+        + bary[1] * (flat - wp.dot(flat - p1, n1) * n1)
+        + bary[2] * (flat - wp.dot(flat - p2, n2) * n2)
+    )
+    patch = FemurPatch()
+    patch.point = c
+    patch.normal = wp.normalize(bary[0] * n0 + bary[1] * n1 + bary[2] * n2)
+    patch.shape = curvature[face]
+    return patch
+
+
+@wp.func
+def quadric_distance(y: wp.vec3d, c: wp.vec3d, n: wp.vec3d, S: wp.mat33d) -> wp.float64:
+    """Signed distance [mm] of ``y`` from the osculating quadric (positive outside the femur)."""
+    d = y - c
+    return wp.dot(n, d) + wp.float64(0.5) * wp.dot(d, S * d)
+
+
+@wp.func
+def pose_rotation(psi: wp.float64, phi: wp.float64, theta: wp.float64) -> wp.mat33d:
+    """``R = Rz(psi) Rx(phi) Ry(theta)`` (see warpwear.frame)."""
+    cz = wp.cos(psi)
+    sz = wp.sin(psi)
+    cx = wp.cos(phi)
+    sx = wp.sin(phi)
+    cy = wp.cos(theta)
+    sy = wp.sin(theta)
+    zero = wp.float64(0.0)
+    one = wp.float64(1.0)
+    rz = wp.mat33d(cz, -sz, zero, sz, cz, zero, zero, zero, one)
+    rx = wp.mat33d(one, zero, zero, zero, cx, -sx, zero, sx, cx)
+    ry = wp.mat33d(cy, zero, sy, zero, one, zero, -sy, zero, cy)
+    return rz * rx * ry
+
+
+@wp.struct
+class FootPoint:
+    """Closest face of the femur to a point, found by walking the face adjacency."""
+
+    face: int  # face index, -1 if none
+    bary: wp.vec3d  # barycentric coordinates of the projection onto the face plane
+    found: int  # 1 if the projection lies inside ``face``
+
+
+#: Barycentric tolerance of the face walk, and its maximum number of steps.
+WALK_TOL = wp.constant(wp.float64(-1.0e-9))
+WALK_STEPS = wp.constant(12)
+
+
+@wp.func
+def walk_to_foot(
+    y: wp.vec3d,
+    face: int,
+    verts: wp.array(dtype=wp.vec3d),
+    faces: wp.array(dtype=wp.vec3i),
+    adjacency: wp.array(dtype=wp.vec3i),
+) -> FootPoint:
+    """Walk from ``face`` across the edge opposite the most negative barycentric coordinate until the
+    projection of ``y`` falls inside a face, or the walk would step back over the edge it came from (the
+    closest point then lies on that edge). A few steps for the small motions between Newton iterations;
+    the caller falls back to a BVH query when ``found == 0``."""
+    out = FootPoint()
+    out.face = face
+    out.found = 0
+    f = face
+    came_from = int(-1)
+    if f < 0:
+        return out
+    for _step in range(WALK_STEPS):
+        tri = faces[f]
+        b = barycentric(y, verts[tri[0]], verts[tri[1]], verts[tri[2]])
+        out.face = f
+        out.bary = b
+        j = int(0)
+        if b[1] < b[j]:
+            j = 1
+        if b[2] < b[j]:
+            j = 2
+        if b[j] >= WALK_TOL:
+            out.found = 1
+            return out
+        nb = adjacency[f][j]
+        if nb < 0:
+            return out
+        if nb == came_from:
+            # the projection falls outside both faces of an edge: the closest point lies on that edge
+            # (a point outside a convex edge); the clamped coordinates of this face give it
+            out.found = 1
+            return out
+        came_from = f
+        f = nb
+    return out
+
+
+FAR = wp.constant(-2)
+
+
+@wp.func
+def grid_seed(
+    y: wp.vec3d,
+    origin: wp.vec3d,
+    cell: wp.float64,
+    grid_face: wp.array3d(dtype=wp.int32),
+    grid_distance: wp.array3d(dtype=wp.float32),
+    radius: float,
+) -> int:
+    """Seed face for the closest-point walk of ``y`` from the femur's seed grid, or ``FAR`` when no point
+    of the femur can lie within ``radius`` of ``y`` (the cell centre is farther than ``radius`` plus half
+    the cell diagonal)."""
+    fx = (y[0] - origin[0]) / cell
+    fy = (y[1] - origin[1]) / cell
+    fz = (y[2] - origin[2]) / cell
+    zero = wp.float64(0.0)
+    if fx < zero or fy < zero or fz < zero:
+        return FAR
+    i = int(fx)
+    j = int(fy)
+    k = int(fz)
+    if i >= grid_face.shape[0] or j >= grid_face.shape[1] or k >= grid_face.shape[2]:
+        return FAR
+    if wp.float64(grid_distance[i, j, k]) > wp.float64(radius) + wp.float64(0.8660254037844386) * cell:
+        return FAR
+    return grid_face[i, j, k]
+
+
+@wp.func
+def tangential(v: wp.vec3d, n: wp.vec3d) -> wp.vec3d:
+    """Component of ``v`` in the plane normal to the unit vector ``n``."""
+    return v - wp.dot(v, n) * n

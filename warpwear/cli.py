@@ -1,0 +1,65 @@
+"""The ``warpwear`` command line (typer).
+
+Units: mm, N, MPa, s, deg.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+from typing import Optional
+
+import typer
+
+from .errors import WarpwearError
+
+app = typer.Typer(add_completion=False, no_args_is_help=True,
+                  help="warpwear: wear and creep of the polyethylene inlay of a knee implant (mm, N, MPa, s, deg).")
+
+
+@app.callback()
+def _root() -> None:
+    """warpwear: wear and creep of the polyethylene inlay of a knee implant (mm, N, MPa, s, deg)."""
+
+
+def _fail(exc: Exception) -> None:
+    typer.secho(f"error: {exc}", fg=typer.colors.RED, err=True)
+    raise typer.Exit(code=2)
+
+
+@app.command()
+def contact(
+    config: Optional[Path] = typer.Argument(None, help="TOML configuration; default: built-in implant, ISO 14243-1."),
+    out: Path = typer.Option(Path("results/contact"), "--out", help="Results folder (an existing one is kept "
+                             "as <folder>.previous-<time>)."),
+    device: Optional[str] = typer.Option(None, "--device", help="cpu or cuda:0 (default: the configuration's)."),
+) -> None:
+    """One gait cycle of contact mechanics: kinematics, loads, pressure and contact area."""
+    from .config import load_config
+    from .contact_run import run_contact
+
+    try:
+        cfg = load_config(config)
+        typer.echo(f"contact cycle: {cfg.loading.kind}, {cfg.loading.increments} increments, "
+                   f"{'built-in implant' if cfg.implant.kind == 'builtin' else cfg.implant.inlay_file}")
+        result = run_contact(cfg, out_dir=out, device=device)
+    except WarpwearError as exc:
+        _fail(exc)
+    s = result.summary()
+    typer.echo(f"  nodes {s['nodes']}, Newton iterations {s['newton_iterations']}, device {s['device']}")
+    typer.echo(f"  peak pressure        {s['peak_pressure_MPa']:8.2f} MPa")
+    typer.echo(f"  max contact area     {s['max_contact_area_mm2']:8.1f} mm^2")
+    typer.echo(f"  AP range             {s['ap_range_mm']:8.2f} mm")
+    typer.echo(f"  IE range             {s['ie_range_deg']:8.2f} deg")
+    typer.echo(f"  max force residual   {s['max_force_residual_N']:8.3g} N")
+    typer.echo(f"  run time             {s['runtime_s']:8.2f} s")
+    typer.echo(f"results in {out}")
+
+
+def main(argv: list[str] | None = None) -> None:
+    """Entry point of the ``warpwear`` script."""
+    app(args=argv if argv is not None else sys.argv[1:], prog_name="warpwear")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,326 @@
+"""Frozen, validated run configurations, read from TOML and written back resolved next to every result.
+
+A configuration file has one table per layer; every key is optional and defaults to the documented
+value. Unknown keys and values of the wrong type or range are refused with a message that names the
+table and key and says what to change. Relative file paths are resolved against the TOML's folder.
+
+Units: mm, N, MPa, s, deg (the unit is part of every key name that carries one)::
+
+    [implant]                 # the built-in implant unless kind = "mesh"
+    kind = "builtin"
+    inlay_resolution_mm = 0.9
+    [implant.builtin]         # any field of warpwear.geometry.implant.ImplantParams
+    posterior_slope_deg = 6.0
+    [loading]                 # iso14243-1 | iso14243-3 | level-walking | csv | opensim
+    kind = "iso14243-1"
+    increments = 200
+    [loading.parameters]      # keyword arguments of the builder (every ISO lead is one)
+    tibial_width_mm = 74.0
+    [loading.restraints]      # fields of warpwear.waveforms.Restraints
+    [contact]                 # fields of warpwear.contact.model.ContactParams
+    friction_coefficient = 0.04
+    [solver]                  # fields of warpwear.contact.solver.SolverParams
+    [output]
+    pressure_map_percent = [0, 13, 25, 45, 60, 75]
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import difflib
+import tomllib
+import types
+import typing
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .contact.model import ContactParams
+from .contact.solver import SolverParams
+from .errors import ConfigError, WarpwearError
+from .geometry.implant import ImplantParams
+
+__all__ = ["Config", "ImplantConfig", "LoadingConfig", "OutputConfig", "load_config"]
+
+LOADING_KINDS = ("iso14243-1", "iso14243-3", "level-walking", "csv", "opensim")
+
+
+@dataclass(frozen=True)
+class ImplantConfig:
+    """Which implant, and how finely its contact surfaces are meshed [mm]."""
+
+    kind: str = "builtin"
+    """``"builtin"`` (the parametric ultra-congruent implant) or ``"mesh"`` (user files)."""
+    inlay_resolution_mm: float = 0.9
+    femur_resolution_mm: float = 0.5
+    knee_side: str = "right"
+    builtin: ImplantParams = field(default_factory=ImplantParams)
+    femur_file: str | None = None
+    inlay_file: str | None = None
+    units: str = "mm"
+    """Length unit of both mesh files: mm, cm, m, in or um."""
+    femur_axes: tuple[str, str, str] = ("x", "y", "z")
+    """File axes that become warpwear's x (anterior), y (left), z (superior), e.g. ["-y", "x", "z"]."""
+    femur_origin: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    """Midpoint of the femoral flexion axis, in file coordinates and units."""
+    inlay_axes: tuple[str, str, str] = ("x", "y", "z")
+    inlay_origin: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    """Tibial origin (on the tibial axis, at the height of the lowest point of the dishes), file coordinates."""
+    mirror: bool = False
+    """Mirror y (a left knee into warpwear's right-knee convention)."""
+    max_normal_angle_deg: float = 70.0
+    """Inlay faces whose normal is within this angle of +z (and that are visible from above) articulate."""
+
+    def __post_init__(self):
+        if self.kind not in ("builtin", "mesh"):
+            raise ConfigError(f'[implant] kind = "{self.kind}": use "builtin" or "mesh"')
+        if self.kind == "mesh" and (not self.femur_file or not self.inlay_file):
+            raise ConfigError('[implant] kind = "mesh" needs femur_file and inlay_file')
+        if self.knee_side not in ("right", "left"):
+            raise ConfigError(f'[implant] knee_side = "{self.knee_side}": use "right" or "left"')
+        for name in ("inlay_resolution_mm", "femur_resolution_mm"):
+            v = getattr(self, name)
+            if not (0.05 <= v <= 5.0):
+                raise ConfigError(f"[implant] {name} = {v} must lie in [0.05, 5] mm")
+
+    def build(self):
+        """The :class:`~warpwear.implant.Implant` this configuration describes."""
+        from .geometry.mesh_io import MeshFrame
+        from .implant import Implant
+
+        if self.kind == "builtin":
+            return Implant.builtin(self.builtin, inlay_resolution_mm=self.inlay_resolution_mm,
+                                   femur_resolution_mm=self.femur_resolution_mm, knee_side=self.knee_side)
+        return Implant.from_files(
+            self.femur_file, self.inlay_file,
+            femur_frame=MeshFrame(units=self.units, axes=tuple(self.femur_axes), origin=tuple(self.femur_origin),
+                                  mirror=self.mirror),
+            inlay_frame=MeshFrame(units=self.units, axes=tuple(self.inlay_axes), origin=tuple(self.inlay_origin),
+                                  mirror=self.mirror),
+            knee_side=self.knee_side, max_normal_angle_deg=self.max_normal_angle_deg,
+        )
+
+
+@dataclass(frozen=True)
+class LoadingConfig:
+    """The boundary conditions of the cycle."""
+
+    kind: str = "iso14243-1"
+    """iso14243-1 (force control), iso14243-3 (displacement control), level-walking, csv or opensim."""
+    increments: int = 200
+    interpolation: str = "linear"
+    file: str | None = None
+    """Waveform file for kind = csv or opensim."""
+    modes: dict = field(default_factory=dict)
+    """Control mode per degree of freedom, e.g. {ap = "force", ie = "displacement"}."""
+    frequency_Hz: float | None = None
+    parameters: dict = field(default_factory=dict)
+    """Keyword arguments of the waveform builder (ISO leads, amplitudes) or of the file reader."""
+    restraints: dict = field(default_factory=dict)
+    """Overrides of the ISO 14243-1 soft-tissue restraint (fields of warpwear.waveforms.Restraints)."""
+    columns: dict = field(default_factory=dict)
+    """For kind = opensim: canonical channel name -> column label of the file."""
+
+    def __post_init__(self):
+        if self.kind not in LOADING_KINDS:
+            raise ConfigError(f'[loading] kind = "{self.kind}": use one of {", ".join(LOADING_KINDS)}')
+        if not (8 <= self.increments <= 20000):
+            raise ConfigError(f"[loading] increments = {self.increments} must lie in [8, 20000]")
+        if self.kind in ("csv", "opensim") and not self.file:
+            raise ConfigError(f'[loading] kind = "{self.kind}" needs file = "path/to/waveform"')
+        if self.kind == "opensim" and not self.columns:
+            raise ConfigError('[loading] kind = "opensim" needs a [loading.columns] table mapping channels '
+                              '(e.g. flexion_deg = "knee_angle_r") to the file\'s column labels')
+
+    def waveform(self):
+        """The :class:`~warpwear.waveforms.Waveform` this configuration describes."""
+        from . import waveforms as wf
+
+        kwargs = dict(self.parameters)
+        if self.restraints:
+            kwargs["restraints"] = wf.Restraints(**self.restraints)
+        if self.frequency_Hz is not None:
+            kwargs["frequency_Hz"] = self.frequency_Hz
+        try:
+            if self.kind == "iso14243-1":
+                w = wf.iso14243_1(**kwargs)
+            elif self.kind == "iso14243-3":
+                w = wf.iso14243_3(**kwargs)
+            elif self.kind == "level-walking":
+                w = wf.level_walking(**kwargs)
+            elif self.kind == "csv":
+                w = wf.read_csv(self.file, modes=self.modes or None, **kwargs)
+            else:
+                w = wf.read_opensim(self.file, columns=self.columns, modes=self.modes or None, **kwargs)
+        except TypeError as exc:
+            raise ConfigError(f"[loading.parameters] {exc}: see the docstring of the {self.kind} waveform for "
+                              "its parameters") from exc
+        if self.modes and self.kind not in ("csv", "opensim"):
+            w = w.with_modes(**self.modes)
+        return w
+
+    def boundary_conditions(self):
+        return self.waveform().resample(self.increments, interpolation=self.interpolation)
+
+
+@dataclass(frozen=True)
+class OutputConfig:
+    """What the contact run writes besides the CSV and JSON files."""
+
+    pressure_map_percent: tuple[float, ...] = (0.0, 13.0, 25.0, 45.0, 60.0, 75.0)
+    """Percent of the cycle at which pressure maps are drawn (the nearest increment is used)."""
+    figures: bool = True
+    vtu: bool = True
+
+    def __post_init__(self):
+        for p in self.pressure_map_percent:
+            if not (0.0 <= p < 100.0):
+                raise ConfigError(f"[output] pressure_map_percent entry {p} must lie in [0, 100)")
+
+
+@dataclass(frozen=True)
+class Config:
+    """A whole run: implant, loading, contact model, solver and output."""
+
+    implant: ImplantConfig = field(default_factory=ImplantConfig)
+    loading: LoadingConfig = field(default_factory=LoadingConfig)
+    contact: ContactParams = field(default_factory=ContactParams)
+    solver: SolverParams = field(default_factory=SolverParams)
+    output: OutputConfig = field(default_factory=OutputConfig)
+    device: str = "cpu"
+    source: str | None = None
+    """Path of the TOML file it was read from, if any."""
+
+    @classmethod
+    def default(cls) -> Config:
+        """The built-in implant under ISO 14243-1 force control, 200 increments."""
+        return cls()
+
+    @classmethod
+    def from_dict(cls, data: dict, *, base_dir: str | Path | None = None, source: str | None = None) -> Config:
+        """Build and validate from a TOML-like dictionary; relative paths resolve against ``base_dir``."""
+        data = dict(data)
+        base = Path(base_dir) if base_dir is not None else Path.cwd()
+        for section, key in (("implant", "femur_file"), ("implant", "inlay_file"), ("loading", "file")):
+            tbl = data.get(section)
+            if isinstance(tbl, dict) and isinstance(tbl.get(key), str):
+                p = Path(tbl[key]).expanduser()
+                tbl = dict(tbl)
+                tbl[key] = str(p if p.is_absolute() else (base / p).resolve())
+                data[section] = tbl
+        try:
+            cfg = _build(cls, data, "")
+        except ConfigError:
+            raise
+        except WarpwearError as exc:  # e.g. WaveformError from Restraints
+            raise ConfigError(str(exc)) from exc
+        return dataclasses.replace(cfg, source=source)
+
+    def to_dict(self) -> dict:
+        """The resolved configuration (every value, defaults included), TOML-serialisable."""
+        out = _to_dict(self)
+        out.pop("source", None)
+        return out
+
+    def replace(self, **changes) -> Config:
+        return dataclasses.replace(self, **changes)
+
+
+def load_config(path: str | Path | None) -> Config:
+    """Read a TOML configuration (``None``: the default run)."""
+    if path is None:
+        return Config.default()
+    p = Path(path)
+    if not p.is_file():
+        raise ConfigError(f"configuration file {p} does not exist")
+    try:
+        data = tomllib.loads(p.read_text())
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{p}: not valid TOML: {exc}") from exc
+    return Config.from_dict(data, base_dir=p.parent, source=str(p))
+
+
+# --------------------------------------------------------------------------------------------------
+# generic dataclass <-> dict with validation
+# --------------------------------------------------------------------------------------------------
+
+
+def _where(section: str, key: str) -> str:
+    return f"[{section}] {key}" if section else key
+
+
+def _build(cls, data, section: str):
+    if not isinstance(data, dict):
+        raise ConfigError(f"[{section}] must be a table, got {type(data).__name__}")
+    hints = typing.get_type_hints(cls)
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    kwargs = {}
+    for key, value in data.items():
+        if key not in fields or key.startswith("_"):
+            close = difflib.get_close_matches(key, list(fields), n=1)
+            hint = f'; did you mean "{close[0]}"?' if close else f"; valid keys: {', '.join(sorted(fields))}"
+            raise ConfigError(f"unknown key {_where(section, key)}{hint}")
+        sub = f"{section}.{key}" if section else key
+        kwargs[key] = _coerce(hints[key], value, sub, section, key)
+    try:
+        return cls(**kwargs)
+    except TypeError as exc:
+        raise ConfigError(f"[{section}] {exc}") from exc
+
+
+def _coerce(tp, value, sub: str, section: str, key: str):
+    origin = typing.get_origin(tp)
+    args = typing.get_args(tp)
+    where = _where(section, key)
+    if dataclasses.is_dataclass(tp):
+        return _build(tp, value, sub)
+    if origin is typing.Union or origin is types.UnionType:
+        if value is None:
+            return None
+        non_none = [a for a in args if a is not type(None)]
+        return _coerce(non_none[0], value, sub, section, key)
+    if tp is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ConfigError(f"{where} = {value!r} must be a number")
+        if not np.isfinite(value):
+            raise ConfigError(f"{where} = {value!r} must be finite")
+        return float(value)
+    if tp is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ConfigError(f"{where} = {value!r} must be an integer")
+        return value
+    if tp is bool:
+        if not isinstance(value, bool):
+            raise ConfigError(f"{where} = {value!r} must be true or false")
+        return value
+    if tp is str:
+        if not isinstance(value, str):
+            raise ConfigError(f"{where} = {value!r} must be a string")
+        return value
+    if origin is tuple:
+        if not isinstance(value, (list, tuple)):
+            raise ConfigError(f"{where} = {value!r} must be a list")
+        if len(args) == 2 and args[1] is Ellipsis:
+            return tuple(_coerce(args[0], v, sub, section, key) for v in value)
+        if len(value) != len(args):
+            raise ConfigError(f"{where} must have {len(args)} entries, got {len(value)}")
+        return tuple(_coerce(a, v, sub, section, key) for a, v in zip(args, value, strict=True))
+    if tp is dict or origin is dict:
+        if not isinstance(value, dict):
+            raise ConfigError(f"{where} must be a table")
+        return dict(value)
+    return value
+
+
+def _to_dict(obj):
+    if dataclasses.is_dataclass(obj):
+        return {f.name: _to_dict(getattr(obj, f.name)) for f in dataclasses.fields(obj)
+                if not f.name.startswith("_") and getattr(obj, f.name) is not None}
+    if isinstance(obj, (tuple, list)):
+        return [_to_dict(v) for v in obj]
+    if isinstance(obj, dict):
+        return {k: _to_dict(v) for k, v in obj.items() if v is not None}
+    if isinstance(obj, (np.floating, np.integer)):
+        return obj.item()
+    return obj

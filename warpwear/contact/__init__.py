@@ -1,0 +1,1 @@
+"""Contact mechanics of one gait cycle: the contact model, the loads and the equilibrium solver."""

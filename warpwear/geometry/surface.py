@@ -1,0 +1,339 @@
+"""Static geometry of the two components, ready for the contact kernels.
+
+* :class:`FemurSurface`: the rigid femoral component in its own frame, with what the contact kernels
+  need beyond the triangles: vertex normals (for a smooth normal field), the shape operator of every
+  face (curvature, for the Newton stiffness) and face adjacency (for the warm-started closest-point
+  walk). One ``warp.Mesh`` per device is built on demand.
+* :class:`InlaySurface`: the articulating surface of the inlay, the nodes of the elastic foundation:
+  positions, outward normals, nodal areas, the polyethylene thickness under each node, the condyle of
+  each node and its distance to the edge of the articulating surface.
+
+Units: mm. Both are frozen: the evolving state (wear, creep) lives elsewhere and a worn surface is a
+new :class:`InlaySurface` made by :meth:`InlaySurface.displaced`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+
+import numpy as np
+import trimesh
+from scipy.spatial import cKDTree
+
+from ..errors import MeshError
+
+__all__ = ["FemurSurface", "InlaySurface", "corner_normals", "vertex_normals", "nodal_areas"]
+
+
+def _unit(v: np.ndarray) -> np.ndarray:
+    n = np.linalg.norm(v, axis=-1, keepdims=True)
+    return v / np.where(n > 0, n, 1.0)
+
+
+def vertex_normals(points: np.ndarray, triangles: np.ndarray) -> np.ndarray:
+    """Area-weighted unit vertex normals ``(N, 3)`` of a triangle surface (counter-clockwise = outward)."""
+    fn = np.cross(points[triangles[:, 1]] - points[triangles[:, 0]], points[triangles[:, 2]] - points[triangles[:, 0]])
+    vn = np.zeros_like(points)
+    for j in range(3):
+        np.add.at(vn, triangles[:, j], fn)
+    return _unit(vn)
+
+
+def nodal_areas(points: np.ndarray, triangles: np.ndarray) -> np.ndarray:
+    """Nodal areas ``(N,)`` [mm^2]: one third of the area of every triangle that uses the node."""
+    fa = 0.5 * np.linalg.norm(
+        np.cross(points[triangles[:, 1]] - points[triangles[:, 0]], points[triangles[:, 2]] - points[triangles[:, 0]]),
+        axis=1,
+    )
+    a = np.zeros(len(points))
+    for j in range(3):
+        np.add.at(a, triangles[:, j], fa / 3.0)
+    return a
+
+
+def _face_adjacency(mesh: trimesh.Trimesh) -> np.ndarray:
+    """``(F, 3)`` neighbour across the edge opposite local vertex j, -1 on a boundary edge."""
+    faces = mesh.faces
+    adj = np.full((len(faces), 3), -1, dtype=np.int32)
+    pairs = mesh.face_adjacency
+    edges = mesh.face_adjacency_edges
+    for side in (0, 1):
+        f = pairs[:, side]
+        other = pairs[:, 1 - side]
+        fv = faces[f]
+        opposite = (fv != edges[:, :1]) & (fv != edges[:, 1:2])
+        local = np.argmax(opposite, axis=1)
+        adj[f, local] = other
+    return adj
+
+
+def corner_normals(mesh: trimesh.Trimesh, crease_angle_deg: float = 30.0) -> np.ndarray:
+    """Unit normal at each face corner ``(F, 3, 3)``: the area-weighted mean of the normals of the faces
+    around the corner's vertex that lie within ``crease_angle_deg`` of this face.
+
+    On a smooth surface this is the usual vertex normal; across a sharp edge (a crease) each side keeps
+    its own normal, so the smooth-normal field never averages two walls that meet at an edge.
+    """
+    faces = np.asarray(mesh.faces)
+    fn = np.asarray(mesh.face_normals)
+    area = np.asarray(mesh.area_faces)
+    vf = np.asarray(mesh.vertex_faces)  # (V, max_degree), -1 padded
+    cos_crease = np.cos(np.deg2rad(crease_angle_deg))
+    out = np.empty((len(faces), 3, 3))
+    for j in range(3):
+        inc = vf[faces[:, j]]  # (F, deg)
+        valid = inc >= 0
+        inc_n = fn[np.where(valid, inc, 0)]  # (F, deg, 3)
+        close = valid & (np.einsum("fdk,fk->fd", inc_n, fn) >= cos_crease)
+        w = np.where(close, area[np.where(valid, inc, 0)], 0.0)
+        out[:, j] = _unit(np.einsum("fd,fdk->fk", w, inc_n))
+    return out
+
+
+def _face_shape_operators(points: np.ndarray, faces: np.ndarray, cnormals: np.ndarray) -> np.ndarray:
+    """Shape operator of every face ``(F, 3, 3)`` [1/mm] from the change of vertex normals along its edges.
+
+    Least-squares fit of ``dn = S de`` over the three edges in the face's tangent plane (Rusinkiewicz,
+    3DPVT 2004). For a convex body with outward normals ``S`` is positive semi-definite and equals the
+    Hessian of the signed distance on the surface: ``S = (I - n n^T) / R`` on a sphere of radius ``R``.
+    """
+    p = points[faces]  # (F, 3, 3)
+    n = cnormals  # (F, 3, 3) normal at each corner
+    fn = _unit(np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]))
+    t1 = _unit(p[:, 1] - p[:, 0])
+    t2 = np.cross(fn, t1)
+    rows, rhs = [], []
+    for a, b in ((0, 1), (1, 2), (2, 0)):
+        e = p[:, b] - p[:, a]
+        dn = n[:, b] - n[:, a]
+        e1, e2 = np.einsum("fi,fi->f", e, t1), np.einsum("fi,fi->f", e, t2)
+        d1, d2 = np.einsum("fi,fi->f", dn, t1), np.einsum("fi,fi->f", dn, t2)
+        # unknowns (S11, S12, S22): S11 e1 + S12 e2 = d1 ; S12 e1 + S22 e2 = d2
+        z = np.zeros_like(e1)
+        rows += [np.stack([e1, e2, z], -1), np.stack([z, e1, e2], -1)]
+        rhs += [d1, d2]
+    A = np.stack(rows, 1)  # (F, 6, 3)
+    r = np.stack(rhs, 1)  # (F, 6)
+    AtA = np.einsum("fki,fkj->fij", A, A) + 1e-12 * np.eye(3)
+    Atr = np.einsum("fki,fk->fi", A, r)
+    s = np.linalg.solve(AtA, Atr[..., None])[..., 0]
+    S = (
+        s[:, 0, None, None] * np.einsum("fi,fj->fij", t1, t1)
+        + s[:, 1, None, None] * (np.einsum("fi,fj->fij", t1, t2) + np.einsum("fi,fj->fij", t2, t1))
+        + s[:, 2, None, None] * np.einsum("fi,fj->fij", t2, t2)
+    )
+    return S
+
+
+@dataclass(frozen=True, eq=False)
+class FemurSurface:
+    """Rigid femoral component in the femoral frame [mm]."""
+
+    vertices: np.ndarray
+    """Vertex positions [mm], shape (V, 3), float64."""
+    faces: np.ndarray
+    """Triangle vertex indices, shape (F, 3), int32, counter-clockwise seen from outside."""
+    corner_normals: np.ndarray
+    """Unit outward normal at each face corner, shape (F, 3, 3) (split across creases)."""
+    face_curvature: np.ndarray
+    """Shape operator of each face [1/mm], shape (F, 3, 3), tangential and symmetric."""
+    face_adjacency: np.ndarray
+    """Neighbour across the edge opposite each local vertex, shape (F, 3), int32, -1 on an open edge."""
+    name: str = "femur"
+    _warp_meshes: dict = field(default_factory=dict, repr=False, compare=False)
+
+    @classmethod
+    def from_trimesh(cls, mesh: trimesh.Trimesh, name: str = "femur") -> FemurSurface:
+        """Build from a closed, outward-oriented mesh already in the femoral frame [mm]."""
+        if len(mesh.faces) == 0:
+            raise MeshError(f"{name}: the mesh has no faces")
+        v = np.asarray(mesh.vertices, dtype=np.float64)
+        f = np.asarray(mesh.faces, dtype=np.int32)
+        cn = corner_normals(mesh)
+        return cls(
+            vertices=v,
+            faces=f,
+            corner_normals=cn,
+            face_curvature=_face_shape_operators(v, f, cn),
+            face_adjacency=_face_adjacency(mesh),
+            name=name,
+        )
+
+    @property
+    def trimesh(self) -> trimesh.Trimesh:
+        return trimesh.Trimesh(self.vertices, self.faces, process=False)
+
+    @property
+    def max_radius_mm(self) -> float:
+        """Largest distance of a vertex from the femoral origin [mm] (bounds rotational motion)."""
+        return float(np.linalg.norm(self.vertices, axis=1).max())
+
+    def warp_mesh(self, device: str):
+        """The ``warp.Mesh`` (float32 points, BVH) of this surface on ``device``, built once."""
+        import warp as wp
+
+        key = str(device)
+        if key not in self._warp_meshes:
+            self._warp_meshes[key] = wp.Mesh(
+                points=wp.array(self.vertices.astype(np.float32), dtype=wp.vec3, device=device),
+                indices=wp.array(self.faces.reshape(-1).astype(np.int32), dtype=wp.int32, device=device),
+            )
+        return self._warp_meshes[key]
+
+
+@dataclass(frozen=True, eq=False)
+class InlaySurface:
+    """Articulating surface of the inlay in the tibial frame: the nodes of the elastic foundation [mm]."""
+
+    points: np.ndarray
+    """Node positions [mm], shape (N, 3), float64."""
+    triangles: np.ndarray
+    """Triangles of the articulating surface, shape (T, 3), int64 indices into ``points``."""
+    normals: np.ndarray
+    """Unit normals pointing out of the polyethylene (towards the femur), shape (N, 3)."""
+    areas: np.ndarray
+    """Nodal areas [mm^2], shape (N,)."""
+    thickness: np.ndarray
+    """Polyethylene thickness under each node along the inward normal [mm], shape (N,)."""
+    condyle: np.ndarray
+    """0 for a node of the lateral plateau, 1 for the medial plateau, shape (N,), int32."""
+    edge_distance: np.ndarray
+    """Distance from each node to the edge of the articulating surface [mm], shape (N,)."""
+    knee_side: str = "right"
+
+    # -- construction --------------------------------------------------------------------------------
+
+    @classmethod
+    def from_inlay_mesh(
+        cls,
+        inlay: trimesh.Trimesh,
+        articulating: np.ndarray,
+        *,
+        knee_side: str = "right",
+        device: str = "cpu",
+    ) -> InlaySurface:
+        """Build from the closed inlay mesh (tibial frame, mm) and the mask of its articulating faces.
+
+        The thickness under each node is the distance along the inward normal to the other side of the
+        closed inlay (ray cast with a ``warp.Mesh``); where that ray leaves through a side wall close to
+        the edge, the vertical thickness is used instead.
+        """
+        faces = np.asarray(inlay.faces)[np.asarray(articulating, dtype=bool)]
+        if len(faces) == 0:
+            raise MeshError("the inlay has no articulating faces")
+        used = np.unique(faces)
+        remap = np.full(len(inlay.vertices), -1, dtype=np.int64)
+        remap[used] = np.arange(len(used))
+        points = np.asarray(inlay.vertices, dtype=np.float64)[used]
+        tris = remap[faces]
+        normals = vertex_normals(points, tris)
+        if np.mean(normals[:, 2]) <= 0:
+            raise MeshError("the articulating surface of the inlay faces down: are the normals flipped, "
+                            "or is z not the tibial axis?")
+        areas = nodal_areas(points, tris)
+        thickness = _thickness(inlay, points, normals, device)
+        return cls(
+            points=points,
+            triangles=tris,
+            normals=normals,
+            areas=areas,
+            thickness=thickness,
+            condyle=_condyle_labels(points, knee_side),
+            edge_distance=_edge_distance(points, tris),
+            knee_side=knee_side,
+        )
+
+    # -- derived -------------------------------------------------------------------------------------
+
+    @property
+    def node_count(self) -> int:
+        return len(self.points)
+
+    @property
+    def total_area_mm2(self) -> float:
+        return float(self.areas.sum())
+
+    @property
+    def max_radius_mm(self) -> float:
+        return float(np.linalg.norm(self.points, axis=1).max())
+
+    def displaced(self, depth_mm: np.ndarray) -> InlaySurface:
+        """A new surface with every node moved into the polyethylene by ``depth_mm`` (N,) along its normal.
+
+        This is how wear and creep change the articulating surface: the thickness shrinks by the same
+        depth, and normals and nodal areas are recomputed from the moved nodes. Condyle labels and edge
+        distances are kept.
+        """
+        depth = np.asarray(depth_mm, dtype=np.float64)
+        if depth.shape != (self.node_count,):
+            raise ValueError(f"depth_mm must have shape ({self.node_count},), got {depth.shape}")
+        pts = self.points - depth[:, None] * self.normals
+        return dataclasses.replace(
+            self,
+            points=pts,
+            normals=vertex_normals(pts, self.triangles),
+            areas=nodal_areas(pts, self.triangles),
+            thickness=self.thickness - depth,
+        )
+
+
+def _thickness(inlay: trimesh.Trimesh, points: np.ndarray, normals: np.ndarray, device: str) -> np.ndarray:
+    import warp as wp
+
+    from ..kernels.geometry import ray_distance
+
+    mesh = wp.Mesh(
+        points=wp.array(np.asarray(inlay.vertices, dtype=np.float32), dtype=wp.vec3, device=device),
+        indices=wp.array(np.asarray(inlay.faces, dtype=np.int32).reshape(-1), dtype=wp.int32, device=device),
+    )
+    n = len(points)
+    extent = float(np.ptp(inlay.vertices, axis=0).max())
+    out = wp.zeros(n, dtype=wp.float64, device=device)
+    dirs = [-normals, np.tile([0.0, 0.0, -1.0], (n, 1))]
+    result = []
+    for d in dirs:
+        wp.launch(
+            ray_distance,
+            dim=n,
+            inputs=[mesh.id, wp.array(points, dtype=wp.vec3d, device=device), wp.array(d, dtype=wp.vec3d, device=device),
+                    1e-4, 2.0 * extent],
+            outputs=[out],
+            device=device,
+        )
+        result.append(out.numpy().copy())
+    along_normal, vertical = result
+    if np.any(vertical <= 0):
+        bad = int(np.argmax(vertical <= 0))
+        raise MeshError(
+            f"the inlay is not closed under its articulating surface: no back surface below node {bad} at "
+            f"{np.round(points[bad], 2).tolist()} mm"
+        )
+    ok = along_normal > 0.5 * vertical
+    return np.where(ok, along_normal, vertical)
+
+
+def _condyle_labels(points: np.ndarray, knee_side: str) -> np.ndarray:
+    if knee_side not in ("right", "left"):
+        raise MeshError(f"knee_side must be 'right' or 'left', got {knee_side!r}")
+    medial_positive = knee_side == "right"
+    return ((points[:, 1] >= 0) == medial_positive).astype(np.int32)
+
+
+def _edge_distance(points: np.ndarray, tris: np.ndarray) -> np.ndarray:
+    """Distance from each node to the boundary edges of the triangle patch [mm]."""
+    edges = np.sort(np.concatenate([tris[:, [0, 1]], tris[:, [1, 2]], tris[:, [2, 0]]]), axis=1)
+    uniq, count = np.unique(edges, axis=0, return_counts=True)
+    boundary = uniq[count == 1]
+    if len(boundary) == 0:
+        return np.full(len(points), np.inf)
+    a, b = points[boundary[:, 0]], points[boundary[:, 1]]
+    length = np.linalg.norm(b - a, axis=1)
+    samples = []
+    step = max(float(np.median(length)) / 8.0, 1e-3)
+    for k in range(int(np.ceil(length.max() / step)) + 1):
+        t = np.minimum(k * step / np.maximum(length, 1e-12), 1.0)
+        samples.append(a + t[:, None] * (b - a))
+    tree = cKDTree(np.concatenate(samples))
+    d, _ = tree.query(points)
+    return d

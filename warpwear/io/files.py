@@ -1,0 +1,442 @@
+"""Atomic writing of result files and of whole result folders.
+
+A result that a crash, a full disk or Ctrl-C interrupts must not look like a finished one. Every
+writer here therefore writes to a temporary name in the destination's own folder (so the final step
+is a rename on one filesystem), flushes it to disk and then renames it over the destination with
+:func:`os.replace`. A reader sees either the old file or the complete new one, never half of either.
+:func:`result_folder` does the same for a whole folder of results.
+
+Units: the writers store numbers as given; warpwear's interface units are mm, N, MPa, s, deg, and
+column or key names should say theirs (``axial_force_N``, ``wear_depth_mm``).
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import datetime as _dt
+import enum
+import io
+import json
+import math
+import os
+import secrets
+import shutil
+import stat
+from collections.abc import Iterator, Mapping
+from contextlib import contextmanager, suppress
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+__all__ = [
+    "result_folder",
+    "atomic_path",
+    "atomic_write_bytes",
+    "atomic_write_text",
+    "write_json",
+    "write_toml",
+    "write_csv",
+    "read_csv_columns",
+]
+
+
+# --------------------------------------------------------------------------------------------------
+# Low-level helpers
+# --------------------------------------------------------------------------------------------------
+
+
+def _temp_name(path: Path, *, keep_suffix: bool = False) -> Path:
+    """Hidden, unique sibling of ``path``: ``.name.tmp-<pid>-<rand>`` (plus ``path``'s suffix if asked)."""
+    suffix = path.suffix if keep_suffix else ""
+    return path.with_name(f".{path.name}.tmp-{os.getpid()}-{secrets.token_hex(4)}{suffix}")
+
+
+def _fsync_dir(folder: Path) -> None:
+    """Flush a directory entry (a rename) to disk; a no-op where directories cannot be opened (Windows)."""
+    try:
+        fd = os.open(folder, os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass
+    finally:
+        os.close(fd)
+
+
+def _fsync_file(path: Path) -> None:
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+def _target(path: str | os.PathLike) -> Path:
+    """Destination of an atomic write: a symlink is written through (the link survives), parents are made."""
+    path = Path(path)
+    if path.is_symlink():
+        path = path.resolve()
+    if path.is_dir():
+        raise IsADirectoryError(f"cannot write the file {str(path)!r}: a directory of that name exists")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    return path
+
+
+@contextmanager
+def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
+    """Yield a temporary sibling of ``path`` to write to; on normal exit it replaces ``path`` atomically.
+
+    For writers that want a file name rather than bytes (meshio, matplotlib). The temporary name keeps
+    the suffix of ``path`` so that such writers still infer the format from it. On an exception the
+    temporary file is removed, ``path`` is left as it was and the exception propagates.
+    """
+    path = _target(path)
+    tmp = _temp_name(path, keep_suffix=True)
+    try:
+        yield tmp
+        if not tmp.exists():
+            raise FileNotFoundError(f"the writer of {str(path)!r} did not create its temporary file {str(tmp)!r}")
+        if path.exists():
+            with suppress(OSError):
+                os.chmod(tmp, stat.S_IMODE(path.stat().st_mode))
+        _fsync_file(tmp)
+        os.replace(tmp, path)
+    except BaseException:
+        with suppress(OSError):
+            tmp.unlink()
+        raise
+    _fsync_dir(path.parent)
+
+
+# --------------------------------------------------------------------------------------------------
+# Atomic files
+# --------------------------------------------------------------------------------------------------
+
+
+def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> Path:
+    """Write ``data`` to ``path`` atomically and durably; return ``path``.
+
+    The bytes go to a temporary file in the same folder, which is fsynced and then renamed over
+    ``path`` with :func:`os.replace`. If anything fails on the way, the old content of ``path`` (if
+    any) is intact and the temporary file is removed. Missing parent folders are created; an existing
+    file keeps its permission bits, a new one gets the usual ones (0o666 less the umask).
+    """
+    path = _target(path)
+    view = memoryview(data).cast("B")
+    tmp = _temp_name(path)
+    # os.open with O_EXCL (not tempfile.mkstemp) so that a new file gets the umask's permissions, not 0o600.
+    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_BINARY", 0), 0o666)
+    try:
+        try:
+            written = 0
+            while written < len(view):
+                written += os.write(fd, view[written:])
+            if path.exists():
+                with suppress(OSError):
+                    os.chmod(tmp, stat.S_IMODE(path.stat().st_mode))
+            os.fsync(fd)
+        finally:
+            os.close(fd)
+        os.replace(tmp, path)
+    except BaseException:
+        with suppress(OSError):
+            tmp.unlink()
+        raise
+    _fsync_dir(path.parent)
+    return path
+
+
+def atomic_write_text(path: str | os.PathLike, text: str, *, encoding: str = "utf-8") -> Path:
+    """Write ``text`` to ``path`` atomically (see :func:`atomic_write_bytes`); newlines are written as given."""
+    return atomic_write_bytes(path, text.encode(encoding))
+
+
+# --------------------------------------------------------------------------------------------------
+# Result folder
+# --------------------------------------------------------------------------------------------------
+
+
+def _free_previous_name(final: Path) -> Path:
+    stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
+    candidate = final.with_name(f"{final.name}.previous-{stamp}")
+    n = 1
+    while candidate.exists() or candidate.is_symlink():
+        candidate = final.with_name(f"{final.name}.previous-{stamp}-{n}")
+        n += 1
+    return candidate
+
+
+@contextmanager
+def result_folder(final: str | os.PathLike, *, keep_previous: bool = True) -> Iterator[Path]:
+    """Yield a fresh temporary folder that becomes ``final`` when the block completes.
+
+    The temporary folder lies next to ``final`` (same filesystem), named ``.<final>.tmp-<pid>-<rand>``.
+    Write every result into it. On normal exit its files are flushed to disk and it is renamed to
+    ``final``, so a results folder is either complete or absent.
+
+    If ``final`` already exists it is first renamed to ``<final>.previous-YYYYmmdd-HHMMSS`` (with a
+    ``-1``, ``-2`` ... appended if that name is taken): nothing a user computed is deleted. With
+    ``keep_previous=False`` the old folder is deleted instead, after the new one is in place.
+
+    On an exception inside the block the temporary folder is removed, ``final`` is left untouched and
+    the exception propagates. If the final rename itself fails, the old ``final`` is put back and the
+    temporary folder is kept (its path is in the error), so the new results are not lost either.
+    """
+    final = Path(final)
+    final.parent.mkdir(parents=True, exist_ok=True)
+    tmp = _temp_name(final)
+    tmp.mkdir()
+    try:
+        yield tmp
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+
+    # Files written by third-party code (np.save, savefig) were not fsynced; without this a power cut
+    # shortly after the rename could leave a "complete" folder of empty files.
+    for root, _dirs, names in os.walk(tmp):
+        for name in names:
+            p = Path(root, name)
+            if p.is_file() and not p.is_symlink():
+                _fsync_file(p)
+        _fsync_dir(Path(root))
+
+    moved_away: Path | None = None
+    try:
+        if final.exists() or final.is_symlink():
+            if keep_previous:
+                moved_away = _free_previous_name(final)
+            else:
+                moved_away = _temp_name(final.with_name(final.name + ".old"))
+            os.rename(final, moved_away)
+        os.rename(tmp, final)
+    except OSError as exc:
+        if moved_away is not None and moved_away.exists() and not final.exists():
+            with suppress(OSError):
+                os.rename(moved_away, final)
+        raise OSError(
+            f"could not move the finished results into {str(final)!r} ({exc}); they are kept in {str(tmp)!r}"
+        ) from exc
+    _fsync_dir(final.parent)
+    if moved_away is not None and not keep_previous:
+        if moved_away.is_dir() and not moved_away.is_symlink():
+            shutil.rmtree(moved_away)
+        else:
+            moved_away.unlink()
+
+
+# --------------------------------------------------------------------------------------------------
+# JSON and TOML
+# --------------------------------------------------------------------------------------------------
+
+
+def _where(path: str) -> str:
+    return f" at {path}" if path else ""
+
+
+def _jsonable(obj: Any, path: str = "") -> Any:
+    """Plain JSON types from numpy, dataclasses, paths, enums; NaN and +-inf become ``None``."""
+    if obj is None or isinstance(obj, (bool, str)):
+        return obj
+    if isinstance(obj, int):
+        return int(obj)
+    if isinstance(obj, float):
+        return float(obj) if math.isfinite(obj) else None
+    if isinstance(obj, np.generic):
+        if isinstance(obj, np.complexfloating):
+            raise TypeError(f"cannot write the complex number {obj!r}{_where(path)} to JSON")
+        if isinstance(obj, np.datetime64):
+            return str(obj)
+        return _jsonable(obj.item(), path)
+    if isinstance(obj, enum.Enum):
+        return _jsonable(obj.value, path)
+    if isinstance(obj, os.PathLike):
+        return os.fspath(obj)
+    if isinstance(obj, (_dt.datetime, _dt.date, _dt.time)):
+        return obj.isoformat()
+    if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
+        obj = {f.name: getattr(obj, f.name) for f in dataclasses.fields(obj)}
+    if isinstance(obj, Mapping):
+        out: dict[str, Any] = {}
+        for key, value in obj.items():
+            k = key.item() if isinstance(key, np.generic) else key
+            if isinstance(k, enum.Enum):
+                k = k.value
+            if not isinstance(k, (str, int, float, bool)) and k is not None:
+                raise TypeError(f"cannot use the key {key!r}{_where(path)} in JSON: keys must be strings")
+            sk = k if isinstance(k, str) else json.dumps(k)
+            if sk in out:
+                raise ValueError(f"the keys{_where(path)} collide as JSON strings: {sk!r} appears twice")
+            out[sk] = _jsonable(value, f"{path}[{key!r}]")
+        return out
+    if isinstance(obj, (set, frozenset)):
+        try:
+            obj = sorted(obj)
+        except TypeError:
+            obj = list(obj)
+    if isinstance(obj, (list, tuple)):
+        return [_jsonable(v, f"{path}[{i}]") for i, v in enumerate(obj)]
+    if isinstance(obj, np.ndarray) or hasattr(obj, "__array__"):
+        arr = np.asarray(obj)
+        if np.iscomplexobj(arr):
+            raise TypeError(f"cannot write the complex array{_where(path)} to JSON")
+        return _jsonable(arr.tolist(), path)
+    raise TypeError(f"cannot write an object of type {type(obj).__name__}{_where(path)} to JSON")
+
+
+def write_json(path: str | os.PathLike, obj: Any) -> Path:
+    """Write ``obj`` as JSON (sorted keys, indent 2, trailing newline) atomically; return ``path``.
+
+    numpy arrays become (nested) lists and numpy scalars Python numbers; dataclasses become objects,
+    paths strings, enums their values. NaN and +-inf, which JSON cannot represent, become ``null``.
+    Anything else that JSON cannot hold raises :class:`TypeError` naming where it sits in ``obj``,
+    before anything is written.
+    """
+    text = json.dumps(_jsonable(obj), sort_keys=True, indent=2, allow_nan=False, ensure_ascii=False)
+    return atomic_write_text(path, text + "\n")
+
+
+def _tomlable(obj: Any, path: str = "") -> Any:
+    """Plain TOML types from numpy, tuples, dataclasses, paths, enums; ``None`` values are dropped from tables."""
+    if isinstance(obj, (bool, str, int, float, _dt.datetime, _dt.date, _dt.time)):
+        return obj
+    if obj is None:
+        raise ValueError(f"TOML has no null: the None{_where(path)} inside an array cannot be written")
+    if isinstance(obj, np.generic):
+        if isinstance(obj, np.complexfloating):
+            raise TypeError(f"cannot write the complex number {obj!r}{_where(path)} to TOML")
+        if isinstance(obj, np.datetime64):
+            return str(obj)
+        return _tomlable(obj.item(), path)
+    if isinstance(obj, enum.Enum):
+        return _tomlable(obj.value, path)
+    if isinstance(obj, os.PathLike):
+        return os.fspath(obj)
+    if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
+        obj = {f.name: getattr(obj, f.name) for f in dataclasses.fields(obj)}
+    if isinstance(obj, Mapping):
+        out: dict[str, Any] = {}
+        for key, value in obj.items():
+            k = key.item() if isinstance(key, np.generic) else key
+            if not isinstance(k, str):
+                raise TypeError(f"cannot use the key {key!r}{_where(path)} in TOML: keys must be strings")
+            if value is None:
+                continue
+            out[k] = _tomlable(value, f"{path}[{k!r}]")
+        return out
+    if isinstance(obj, (set, frozenset)):
+        try:
+            obj = sorted(obj)
+        except TypeError:
+            obj = list(obj)
+    if isinstance(obj, (list, tuple)):
+        return [_tomlable(v, f"{path}[{i}]") for i, v in enumerate(obj)]
+    if isinstance(obj, np.ndarray) or hasattr(obj, "__array__"):
+        arr = np.asarray(obj)
+        if np.iscomplexobj(arr):
+            raise TypeError(f"cannot write the complex array{_where(path)} to TOML")
+        return _tomlable(arr.tolist(), path)
+    raise TypeError(f"cannot write an object of type {type(obj).__name__}{_where(path)} to TOML")
+
+
+def write_toml(path: str | os.PathLike, obj: Mapping[str, Any]) -> Path:
+    """Write the mapping ``obj`` as TOML atomically (through ``tomli_w``); return ``path``.
+
+    numpy scalars and arrays become Python numbers and lists, tuples and sets lists, paths strings,
+    enums their values, dataclasses tables. Keys whose value is ``None`` are left out, since TOML has
+    no null (so a config with optional ``None`` fields reads back with their defaults). NaN and inf
+    are written as TOML's ``nan`` and ``inf``.
+    """
+    import tomli_w
+
+    if not (isinstance(obj, Mapping) or (dataclasses.is_dataclass(obj) and not isinstance(obj, type))):
+        raise TypeError(f"the top level of a TOML document must be a mapping, not {type(obj).__name__}")
+    return atomic_write_text(path, tomli_w.dumps(_tomlable(obj)))
+
+
+# --------------------------------------------------------------------------------------------------
+# CSV
+# --------------------------------------------------------------------------------------------------
+
+
+def _format_column(name: str, a: np.ndarray, float_format: str) -> list[str]:
+    if a.dtype.kind == "b":
+        return ["1" if v else "0" for v in a]
+    if a.dtype.kind in "iu":
+        return [str(int(v)) for v in a]
+    if a.dtype.kind == "f":
+        return [float_format % v for v in a.tolist()]
+    if a.dtype.kind == "c":
+        raise TypeError(f"column {name!r} is complex; write its real and imaginary parts as two columns")
+    return [str(v) for v in a.tolist()]
+
+
+def write_csv(path: str | os.PathLike, columns: Mapping[str, Any], *, float_format: str = "%.6g") -> Path:
+    """Write named 1-D columns as a comma-separated table atomically; return ``path``.
+
+    The header row holds the column names (which should say their units, ``time_s``,
+    ``axial_force_N``); floats are written with ``float_format`` (``"%.17g"`` round-trips exactly),
+    integers and booleans as integers, anything else as text. All columns must have the same length,
+    otherwise :class:`ValueError` names the offending column.
+    """
+    if not columns:
+        raise ValueError("write_csv needs at least one column")
+    try:
+        float_format % 1.0
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"float_format {float_format!r} cannot format a float ({exc}); use e.g. '%.6g'") from exc
+    names = list(columns)
+    texts: list[list[str]] = []
+    first: str | None = None
+    n_rows = 0
+    for name in names:
+        if not isinstance(name, str) or not name:
+            raise ValueError(f"column names must be non-empty strings, got {name!r}")
+        a = np.asarray(columns[name])
+        if a.ndim != 1:
+            raise ValueError(f"column {name!r} has shape {a.shape}; every column must be 1-D")
+        if first is None:
+            first, n_rows = name, len(a)
+        elif len(a) != n_rows:
+            raise ValueError(
+                f"column {name!r} has {len(a)} rows but column {first!r} has {n_rows}; "
+                "all columns must have the same length"
+            )
+        texts.append(_format_column(name, a, float_format))
+    buf = io.StringIO()
+    writer = csv.writer(buf, lineterminator="\n")
+    writer.writerow(names)
+    writer.writerows(zip(*texts, strict=True))
+    return atomic_write_text(path, buf.getvalue())
+
+
+def read_csv_columns(path: str | os.PathLike) -> dict[str, np.ndarray]:
+    """Read a table written by :func:`write_csv` into ``{name: column}``, in file order.
+
+    Numeric columns come back as float64 arrays (empty cells as NaN); a column that does not parse as
+    numbers comes back as an array of strings.
+    """
+    path = Path(path)
+    with open(path, newline="", encoding="utf-8-sig") as f:
+        rows = [row for row in csv.reader(f) if row]
+    if not rows:
+        raise ValueError(f"{str(path)!r} is empty: expected a header row of column names")
+    header, body = rows[0], rows[1:]
+    if len(set(header)) != len(header):
+        dup = sorted({h for h in header if header.count(h) > 1})
+        raise ValueError(f"{str(path)!r} repeats the column name(s) {dup}")
+    for i, row in enumerate(body, start=2):
+        if len(row) != len(header):
+            raise ValueError(f"{str(path)!r} row {i} has {len(row)} fields but the header has {len(header)}")
+    out: dict[str, np.ndarray] = {}
+    for j, name in enumerate(header):
+        cells = [row[j].strip() for row in body]
+        try:
+            out[name] = np.array([float(c) if c else np.nan for c in cells], dtype=np.float64)
+        except ValueError:
+            out[name] = np.array(cells, dtype=str)
+    return out
