@@ -61,6 +61,11 @@ def contact_fields(
     k, i = wp.tid()
     f = face[k, i]
     zero = wp.float64(0.0)
+    edge = int(0)
+    if f <= -2:
+        # the closest feature is an edge or a vertex of face -(f + 2): the node is outside the femur
+        f = -f - 2
+        edge = 1
     if f < 0:
         penetration[k, i] = wp.float64(-1.0e3)
         pressure[k, i] = zero
@@ -82,6 +87,8 @@ def contact_fields(
     d = y - patch.point
     g = -quadric_distance(y, patch.point, patch.normal, patch.shape)
     G = patch.normal + patch.shape * d
+    if edge == 1:
+        g = -wp.length(d)
     h = node_thickness[i]
     pp = foundation_pressure(g, h, params[P_MODULUS], law)
     p = pp[0]
@@ -115,7 +122,9 @@ def contact_fields(
     w_phi = wp.vec3d(cz, sz, zero)
     w_theta = wp.vec3d(-sz * cx, cz * cx, sx)
     moment = wp.cross(r, total)
-    gen = vec6d(total[0], total[1], total[2], wp.dot(moment, w_psi), wp.dot(moment, w_phi), wp.dot(moment, w_theta))
+    gen = vec6d(
+        total[0], total[1], total[2], wp.dot(moment, w_psi), wp.dot(moment, w_phi), wp.dot(moment, w_theta)
+    )
     penetration[k, i] = g
     pressure[k, i] = p
     contact_fraction[k, i] = frac

@@ -4,6 +4,11 @@ Units: mm, N, MPa, rad. The femoral surface is queried in the femoral frame; the
 the tibial frame and the femoral material point that coincides with it has femoral coordinates
 ``y = R^T (x - t)``.
 
+Only a foot point whose projection lies inside a face counts as contact. For a convex femoral body this
+is exact: a point inside a convex polyhedron projects into the face of its nearest supporting plane,
+and a point whose closest feature is an edge or a vertex lies outside (its distance is then
+``|y - c|``). The condyles of a femoral component are convex where they meet the inlay.
+
 The femoral surface near the node is represented by its *osculating quadric* at the foot point ``c``
 (Phong-tessellated point of the closest face), with the smooth normal ``n`` and the face's shape operator
 ``S``: ``phi(y) = n . (y - c) + 1/2 (y - c)^T S (y - c)`` approximates the signed distance (positive
@@ -21,8 +26,14 @@ mat66d = wp.types.matrix(shape=(6, 6), dtype=wp.float64)
 mat63d = wp.types.matrix(shape=(6, 3), dtype=wp.float64)
 mat36d = wp.types.matrix(shape=(3, 6), dtype=wp.float64)
 
+#: Barycentric tolerance of the face walk, and its maximum number of steps.
+WALK_TOL = wp.constant(wp.float64(-1.0e-9))
+WALK_STEPS = wp.constant(12)
+
 LAW_LINEAR = wp.constant(0)
 LAW_LOG = wp.constant(1)
+#: Shape factor of the Phong tessellation of the femoral surface (1/2: exact to second order).
+PHONG_ALPHA = wp.constant(wp.float64(0.5))
 #: Fraction of the thickness beyond which the logarithmic law continues linearly (it is singular at 1).
 LOG_LAW_CAP = wp.constant(wp.float64(0.9))
 
@@ -73,6 +84,14 @@ def barycentric(y: wp.vec3d, p0: wp.vec3d, p1: wp.vec3d, p2: wp.vec3d) -> wp.vec
 
 
 @wp.func
+def inside_face(b: wp.vec3d) -> int:
+    """1 if barycentric coordinates ``b`` lie in the triangle (within the walk tolerance)."""
+    if b[0] >= WALK_TOL and b[1] >= WALK_TOL and b[2] >= WALK_TOL:
+        return 1
+    return 0
+
+
+@wp.func
 def clamp_barycentric(b: wp.vec3d) -> wp.vec3d:
     """Clamp barycentric coordinates to the triangle and renormalise."""
     zero = wp.float64(0.0)
@@ -101,9 +120,10 @@ def femur_patch(
 ) -> FemurPatch:
     """Foot point, smooth normal and shape operator at barycentric ``bary`` of ``face``.
 
-    The foot point is the Phong tessellation (Boubekeur & Alexa 2008) of the flat point: the flat point
-    projected onto the three vertex tangent planes and blended, which removes most of the faceting
-    error (the flat face lies inside a convex surface by ``l^2 / 8R``).
+    The foot point is the Phong tessellation (Boubekeur & Alexa 2008) of the flat point with shape
+    factor 1/2: the flat point moved half-way to the blend of its projections onto the three vertex
+    tangent planes. That removes the faceting error (the flat face lies inside a convex surface by up to
+    ``l^2 / 8R``) to second order.
     """
     tri = faces[face]
     p0 = verts[tri[0]]
@@ -114,11 +134,15 @@ def femur_patch(
     n1 = cnormals[3 * face + 1]
     n2 = cnormals[3 * face + 2]
     flat = bary[0] * p0 + bary[1] * p1 + bary[2] * p2
-    c = (
-        bary[0] * (flat - wp.dot(flat - p0, n0) * n0)
-        + bary[1] * (flat - wp.dot(flat - p1, n1) * n1)
-        + bary[2] * (flat - wp.dot(flat - p2, n2) * n2)
+    # Phong displacement: the blend of the projections of the flat point onto the vertex tangent planes
+    # minus the flat point; half of it reproduces a quadric surface to second order (a sphere or torus
+    # sampled at 0.5 mm to within 0.1 micrometre, where the flat face is off by up to 1.4 micrometres)
+    shift = -(
+        bary[0] * wp.dot(flat - p0, n0) * n0
+        + bary[1] * wp.dot(flat - p1, n1) * n1
+        + bary[2] * wp.dot(flat - p2, n2) * n2
     )
+    c = flat + PHONG_ALPHA * shift
     patch = FemurPatch()
     patch.point = c
     patch.normal = wp.normalize(bary[0] * n0 + bary[1] * n1 + bary[2] * n2)
@@ -156,12 +180,7 @@ class FootPoint:
 
     face: int  # face index, -1 if none
     bary: wp.vec3d  # barycentric coordinates of the projection onto the face plane
-    found: int  # 1 if the projection lies inside ``face``
-
-
-#: Barycentric tolerance of the face walk, and its maximum number of steps.
-WALK_TOL = wp.constant(wp.float64(-1.0e-9))
-WALK_STEPS = wp.constant(12)
+    found: int  # 1: the projection lies inside ``face``; 2: on its edge (outside both faces of it); 0: not found
 
 
 @wp.func
@@ -174,8 +193,8 @@ def walk_to_foot(
 ) -> FootPoint:
     """Walk from ``face`` across the edge opposite the most negative barycentric coordinate until the
     projection of ``y`` falls inside a face, or the walk would step back over the edge it came from (the
-    closest point then lies on that edge). A few steps for the small motions between Newton iterations;
-    the caller falls back to a BVH query when ``found == 0``."""
+    closest point may then lie on that edge). A few steps for the small motions between Newton
+    iterations; the caller falls back to a BVH query unless ``found == 1``."""
     out = FootPoint()
     out.face = face
     out.found = 0
@@ -200,9 +219,9 @@ def walk_to_foot(
         if nb < 0:
             return out
         if nb == came_from:
-            # the projection falls outside both faces of an edge: the closest point lies on that edge
-            # (a point outside a convex edge); the clamped coordinates of this face give it
-            out.found = 1
+            # the projection falls outside both faces of an edge: the closest point lies on that edge,
+            # and for a convex body the point is outside it
+            out.found = 2
             return out
         came_from = f
         f = nb
@@ -238,6 +257,32 @@ def grid_seed(
     if wp.float64(grid_distance[i, j, k]) > wp.float64(radius) + wp.float64(0.8660254037844386) * cell:
         return FAR
     return grid_face[i, j, k]
+
+
+@wp.func
+def settle_foot(
+    mesh_id: wp.uint64,
+    y: wp.vec3d,
+    face: int,
+    verts: wp.array(dtype=wp.vec3d),
+    faces: wp.array(dtype=wp.vec3i),
+    adjacency: wp.array(dtype=wp.vec3i),
+) -> FootPoint:
+    """Refine the face of a BVH answer: walk from it to a face whose interior holds the projection of
+    ``y`` (a float32 BVH query can return a neighbour of it when two faces tie). If there is none, the
+    closest feature is an edge or a vertex: ``found`` is 2 when ``y`` lies outside the mesh (no contact
+    possible) and 1 when it lies inside (contact on an edge; the clamped coordinates are used)."""
+    foot = walk_to_foot(y, face, verts, faces, adjacency)
+    if foot.found == 1:
+        return foot
+    tri = faces[face]
+    foot.face = face
+    foot.bary = barycentric(y, verts[tri[0]], verts[tri[1]], verts[tri[2]])
+    signed = wp.mesh_query_point_sign_normal(mesh_id, wp.vec3(y), float(1.0e6))
+    foot.found = 2
+    if signed.result and signed.sign < 0.0:
+        foot.found = 1
+    return foot
 
 
 @wp.func

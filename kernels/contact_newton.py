@@ -25,15 +25,14 @@ from .contact_funcs import (
     P_FRICTION,
     P_MODULUS,
     P_SLIP,
-    barycentric,
     clamp_barycentric,
     femur_patch,
     foundation_pressure,
     grid_seed,
-    mat36d,
     mat63d,
     mat66d,
     pose_rotation,
+    settle_foot,
     vec6d,
     walk_to_foot,
 )
@@ -111,8 +110,14 @@ OUT_WIDTH = 83
 
 @wp.func
 def _batch_pose(batch: wp.array2d(dtype=wp.float64), row: int, offset: int) -> vec6d:
-    return vec6d(batch[row, offset], batch[row, offset + 1], batch[row, offset + 2],
-                 batch[row, offset + 3], batch[row, offset + 4], batch[row, offset + 5])
+    return vec6d(
+        batch[row, offset],
+        batch[row, offset + 1],
+        batch[row, offset + 2],
+        batch[row, offset + 3],
+        batch[row, offset + 4],
+        batch[row, offset + 5],
+    )
 
 
 @wp.kernel
@@ -145,8 +150,24 @@ def pose_frames(
 @wp.func
 def _rows63(a0: wp.vec3d, a1: wp.vec3d, a2: wp.vec3d, a3: wp.vec3d, a4: wp.vec3d, a5: wp.vec3d) -> mat63d:
     return mat63d(
-        a0[0], a0[1], a0[2], a1[0], a1[1], a1[2], a2[0], a2[1], a2[2],
-        a3[0], a3[1], a3[2], a4[0], a4[1], a4[2], a5[0], a5[1], a5[2],
+        a0[0],
+        a0[1],
+        a0[2],
+        a1[0],
+        a1[1],
+        a1[2],
+        a2[0],
+        a2[1],
+        a2[2],
+        a3[0],
+        a3[1],
+        a3[2],
+        a4[0],
+        a4[1],
+        a4[2],
+        a5[0],
+        a5[1],
+        a5[2],
     )
 
 
@@ -199,8 +220,9 @@ def contact_newton(
 ):
     """Generalised contact force on the femur, its tangent, and statistics; launch over (increments, nodes).
 
-    Launch over (batch, nodes); batch row ``row`` evaluates the increment stored in ``batch[row, B_ROW]`` of the caches, so that a
-    subset of the increments (one at a time, in the sequential sweep) can be evaluated.
+    Launch over (batch, nodes); batch row ``row`` evaluates the increment stored in
+    ``batch[row, B_ROW]`` of the caches, so that a subset of the increments (one at a time, in the
+    sequential sweep) can be evaluated.
     Per pair, ``face_cache`` keeps the femoral face found last (-1: none within the search radius) and
     ``clearance`` a lower bound of the distance from the femur [mm] measured when ``odometer[k]`` (the
     accumulated bound of how far any femoral point of increment k has moved [mm]) read
@@ -230,18 +252,31 @@ def contact_newton(
     foot = walk_to_foot(y, start, fverts, ffaces, fadj)
     f = foot.face
     bary = foot.bary
-    if foot.found == 0:
+    inside = int(0)
+    if foot.found == 1:
+        inside = 1
+    else:
+        # the walk ended on an edge (or not at all): the exact BVH query decides, which for a convex
+        # femur returns a face interior for every point inside it
         wp.atomic_add(out, row, O_BVH, wp.float64(1.0))
         res = wp.mesh_query_point_no_sign(mesh_id, wp.vec3(y), search_radius)
         if not res.result:
             face_cache[k, i] = -1
             clearance[k, i] = wp.float32(search_radius)
             return
-        f = res.face
-        tri = ffaces[f]
-        bary = barycentric(y, fverts[tri[0]], fverts[tri[1]], fverts[tri[2]])
+        foot = settle_foot(mesh_id, y, res.face, fverts, ffaces, fadj)
+        f = foot.face
+        bary = foot.bary
+        if foot.found == 1:
+            inside = 1
     face_cache[k, i] = f
     bary = clamp_barycentric(bary)
+    if inside == 0:
+        # closest feature is an edge or a vertex: outside a convex femur, at distance |y - c|
+        tri = ffaces[f]
+        c_edge = bary[0] * fverts[tri[0]] + bary[1] * fverts[tri[1]] + bary[2] * fverts[tri[2]]
+        clearance[k, i] = wp.float32(wp.length(y - c_edge))
+        return
 
     # --- elastic foundation ---------------------------------------------------------------------------
     patch = femur_patch(f, bary, fverts, fnormals, ffaces, fcurv)
@@ -277,7 +312,9 @@ def contact_newton(
         -wp.vec3d(R[0, 0], R[0, 1], R[0, 2]),
         -wp.vec3d(R[1, 0], R[1, 1], R[1, 2]),
         -wp.vec3d(R[2, 0], R[2, 1], R[2, 2]),
-        a3, a4, a5,
+        a3,
+        a4,
+        a5,
     )
     zero = wp.float64(0.0)
     one = wp.float64(1.0)
@@ -360,24 +397,40 @@ def foot_points(
     grid_cell: wp.float64,
     grid_face: wp.array3d(dtype=wp.int32),
     grid_distance: wp.array3d(dtype=wp.float32),
+    clearance: wp.array2d(dtype=wp.float32),
+    odometer_at: wp.array2d(dtype=wp.float64),
+    odometer: wp.array(dtype=wp.float64),
     # parameters
     search_radius: float,
     # outputs
     face_cache: wp.array2d(dtype=wp.int32),
     bary_out: wp.array2d(dtype=wp.vec3d),
+    contact_face: wp.array2d(dtype=wp.int32),
 ):
     """Closest femoral face and barycentric coordinates of every (increment, node) pair.
 
     Walks from the cached face and falls back to a BVH query within ``search_radius``; ``face_cache`` is
-    -1 where no femoral face lies within it. The result feeds the differentiable field kernel, which
-    treats the foot points as constants (the osculating quadric carries the curvature).
+    -1 where no femoral face lies within it. ``contact_face`` is the face where the projection lies
+    inside it, ``-(face + 2)`` where the closest feature is an edge or a vertex of ``face`` (no contact
+    is possible there, see contact_funcs) and -1 where no face lies within the search radius. The
+    result feeds the differentiable field kernel, which treats the foot points as constants (the
+    osculating quadric carries the curvature).
     """
     k, i = wp.tid()
+    if face_cache[k, i] < 0:
+        # a pair that the Newton kernel found farther than the search radius and that cannot have come
+        # within half of it since: no foot point needed (its contact-area fraction is zero)
+        moved = odometer[k] - odometer_at[k, i]
+        if wp.float64(clearance[k, i]) - moved > wp.float64(0.5) * wp.float64(search_radius):
+            bary_out[k, i] = wp.vec3d()
+            contact_face[k, i] = -1
+            return
     y = wp.transpose(rot[k]) * (nodes[i] - trans[k])
     seed = grid_seed(y, grid_origin, grid_cell, grid_face, grid_distance, search_radius)
     if seed == FAR:
         face_cache[k, i] = -1
         bary_out[k, i] = wp.vec3d()
+        contact_face[k, i] = -1
         return
     start = face_cache[k, i]
     if start < 0:
@@ -385,14 +438,26 @@ def foot_points(
     foot = walk_to_foot(y, start, fverts, ffaces, fadj)
     f = foot.face
     bary = foot.bary
-    if foot.found == 0:
+    inside = int(0)
+    if foot.found == 1:
+        inside = 1
+    else:
         res = wp.mesh_query_point_no_sign(mesh_id, wp.vec3(y), search_radius)
         if not res.result:
             face_cache[k, i] = -1
             bary_out[k, i] = wp.vec3d()
+            contact_face[k, i] = -1
             return
-        f = res.face
-        tri = ffaces[f]
-        bary = barycentric(y, fverts[tri[0]], fverts[tri[1]], fverts[tri[2]])
+        foot = settle_foot(mesh_id, y, res.face, fverts, ffaces, fadj)
+        f = foot.face
+        bary = foot.bary
+        if foot.found == 1:
+            inside = 1
     face_cache[k, i] = f
     bary_out[k, i] = clamp_barycentric(bary)
+    if inside == 0:
+        # an edge or a vertex is closest: outside a convex femur, no contact; encoded as -(f + 2) so that
+        # the field kernel still measures the (positive) clearance for the contact-area fraction
+        contact_face[k, i] = -(f + 2)
+    else:
+        contact_face[k, i] = f

@@ -6,17 +6,12 @@ import dataclasses
 import errno
 import json
 import os
-import sys
+import tomllib
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
 import numpy as np
 import pytest
-
-if sys.version_info >= (3, 11):
-    import tomllib
-else:  # pragma: no cover
-    import tomli as tomllib
 
 import warpwear.io as wio
 from warpwear.io import files as wfiles

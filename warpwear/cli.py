@@ -7,14 +7,16 @@ from __future__ import annotations
 
 import sys
 from pathlib import Path
-from typing import Optional
 
 import typer
 
 from .errors import WarpwearError
 
-app = typer.Typer(add_completion=False, no_args_is_help=True,
-                  help="warpwear: wear and creep of the polyethylene inlay of a knee implant (mm, N, MPa, s, deg).")
+app = typer.Typer(
+    add_completion=False,
+    no_args_is_help=True,
+    help="warpwear: wear and creep of the polyethylene inlay of a knee implant (mm, N, MPa, s, deg).",
+)
 
 
 @app.callback()
@@ -29,10 +31,13 @@ def _fail(exc: Exception) -> None:
 
 @app.command()
 def contact(
-    config: Optional[Path] = typer.Argument(None, help="TOML configuration; default: built-in implant, ISO 14243-1."),
-    out: Path = typer.Option(Path("results/contact"), "--out", help="Results folder (an existing one is kept "
-                             "as <folder>.previous-<time>)."),
-    device: Optional[str] = typer.Option(None, "--device", help="cpu or cuda:0 (default: the configuration's)."),
+    config: Path | None = typer.Argument(None, help="TOML configuration; default: built-in implant, ISO 14243-1."),
+    out: Path = typer.Option(
+        Path("results/contact"),
+        "--out",
+        help="Results folder (an existing one is kept as <folder>.previous-<time>).",
+    ),
+    device: str | None = typer.Option(None, "--device", help="cpu or cuda:0 (default: the configuration's)."),
 ) -> None:
     """One gait cycle of contact mechanics: kinematics, loads, pressure and contact area."""
     from .config import load_config
@@ -40,8 +45,10 @@ def contact(
 
     try:
         cfg = load_config(config)
-        typer.echo(f"contact cycle: {cfg.loading.kind}, {cfg.loading.increments} increments, "
-                   f"{'built-in implant' if cfg.implant.kind == 'builtin' else cfg.implant.inlay_file}")
+        typer.echo(
+            f"contact cycle: {cfg.loading.kind}, {cfg.loading.increments} increments, "
+            f"{'built-in implant' if cfg.implant.kind == 'builtin' else cfg.implant.inlay_file}"
+        )
         result = run_contact(cfg, out_dir=out, device=device)
     except WarpwearError as exc:
         _fail(exc)
@@ -56,9 +63,14 @@ def contact(
     typer.echo(f"results in {out}")
 
 
-def main(argv: list[str] | None = None) -> None:
-    """Entry point of the ``warpwear`` script."""
-    app(args=argv if argv is not None else sys.argv[1:], prog_name="warpwear")
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the ``warpwear`` script; returns normally on success (usable from Python)."""
+    try:
+        app(args=argv if argv is not None else sys.argv[1:], prog_name="warpwear")
+    except SystemExit as exc:  # typer's standalone mode always exits; only failures should
+        if exc.code not in (0, None):
+            raise
+    return 0
 
 
 if __name__ == "__main__":

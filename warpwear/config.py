@@ -90,15 +90,23 @@ class ImplantConfig:
         from .implant import Implant
 
         if self.kind == "builtin":
-            return Implant.builtin(self.builtin, inlay_resolution_mm=self.inlay_resolution_mm,
-                                   femur_resolution_mm=self.femur_resolution_mm, knee_side=self.knee_side)
+            return Implant.builtin(
+                self.builtin,
+                inlay_resolution_mm=self.inlay_resolution_mm,
+                femur_resolution_mm=self.femur_resolution_mm,
+                knee_side=self.knee_side,
+            )
         return Implant.from_files(
-            self.femur_file, self.inlay_file,
-            femur_frame=MeshFrame(units=self.units, axes=tuple(self.femur_axes), origin=tuple(self.femur_origin),
-                                  mirror=self.mirror),
-            inlay_frame=MeshFrame(units=self.units, axes=tuple(self.inlay_axes), origin=tuple(self.inlay_origin),
-                                  mirror=self.mirror),
-            knee_side=self.knee_side, max_normal_angle_deg=self.max_normal_angle_deg,
+            self.femur_file,
+            self.inlay_file,
+            femur_frame=MeshFrame(
+                units=self.units, axes=tuple(self.femur_axes), origin=tuple(self.femur_origin), mirror=self.mirror
+            ),
+            inlay_frame=MeshFrame(
+                units=self.units, axes=tuple(self.inlay_axes), origin=tuple(self.inlay_origin), mirror=self.mirror
+            ),
+            knee_side=self.knee_side,
+            max_normal_angle_deg=self.max_normal_angle_deg,
         )
 
 
@@ -130,8 +138,10 @@ class LoadingConfig:
         if self.kind in ("csv", "opensim") and not self.file:
             raise ConfigError(f'[loading] kind = "{self.kind}" needs file = "path/to/waveform"')
         if self.kind == "opensim" and not self.columns:
-            raise ConfigError('[loading] kind = "opensim" needs a [loading.columns] table mapping channels '
-                              '(e.g. flexion_deg = "knee_angle_r") to the file\'s column labels')
+            raise ConfigError(
+                '[loading] kind = "opensim" needs a [loading.columns] table mapping channels '
+                '(e.g. flexion_deg = "knee_angle_r") to the file\'s column labels'
+            )
 
     def waveform(self):
         """The :class:`~warpwear.waveforms.Waveform` this configuration describes."""
@@ -154,8 +164,9 @@ class LoadingConfig:
             else:
                 w = wf.read_opensim(self.file, columns=self.columns, modes=self.modes or None, **kwargs)
         except TypeError as exc:
-            raise ConfigError(f"[loading.parameters] {exc}: see the docstring of the {self.kind} waveform for "
-                              "its parameters") from exc
+            raise ConfigError(
+                f"[loading.parameters] {exc}: see the docstring of the {self.kind} waveform for its parameters"
+            ) from exc
         if self.modes and self.kind not in ("csv", "opensim"):
             w = w.with_modes(**self.modes)
         return w
@@ -315,8 +326,11 @@ def _coerce(tp, value, sub: str, section: str, key: str):
 
 def _to_dict(obj):
     if dataclasses.is_dataclass(obj):
-        return {f.name: _to_dict(getattr(obj, f.name)) for f in dataclasses.fields(obj)
-                if not f.name.startswith("_") and getattr(obj, f.name) is not None}
+        return {
+            f.name: _to_dict(getattr(obj, f.name))
+            for f in dataclasses.fields(obj)
+            if not f.name.startswith("_") and getattr(obj, f.name) is not None
+        }
     if isinstance(obj, (tuple, list)):
         return [_to_dict(v) for v in obj]
     if isinstance(obj, dict):

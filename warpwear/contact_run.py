@@ -26,8 +26,9 @@ from .warp_runtime import resolve_device
 __all__ = ["run_contact", "write_contact_results", "cycle_columns"]
 
 
-def run_contact(config: Config | None = None, *, out_dir: str | Path | None = None, device: str | None = None,
-                progress=None) -> ContactCycleResult:
+def run_contact(
+    config: Config | None = None, *, out_dir: str | Path | None = None, device: str | None = None, progress=None
+) -> ContactCycleResult:
     """Solve one cycle of contact mechanics for ``config`` (default: built-in implant, ISO 14243-1).
 
     With ``out_dir`` the results folder is written (see the module docstring). ``device`` overrides the
@@ -77,8 +78,9 @@ def cycle_columns(result: ContactCycleResult) -> dict[str, np.ndarray]:
         cols[f"{name}_peak_pressure_MPa"] = res.peak_pressure_MPa[:, c]
     cols["contact_area_mm2"] = result.contact_area_mm2
     cols["peak_pressure_MPa"] = result.peak_pressure_MPa
-    cols["force_residual_N"] = np.abs(result.solution.residual[:, [j for j, d in enumerate(result.solution.free)
-                                                                   if d < 3]]).max(axis=1)
+    cols["force_residual_N"] = np.abs(
+        result.solution.residual[:, [j for j, d in enumerate(result.solution.free) if d < 3]]
+    ).max(axis=1)
     cols["newton_iteration_converged"] = result.solution.increment_iterations
     return cols
 
@@ -95,31 +97,59 @@ def cycle_figure(result: ContactCycleResult):
     kin, app, res = result.kinematics, result.applied, result.resultants
     F = result.contact_force_N
     panels = [
-        {"title": "Flexion and IE rotation", "ylabel": "Angle [deg]",
-         "series": [{"label": "flexion", "values": kin["flexion_deg"]},
-                    {"label": "IE (internal +)", "values": kin["ie_deg"]},
-                    {"label": "VV (varus +)", "values": kin["vv_deg"], "style": ":"}]},
-        {"title": "AP translation of the tibia", "ylabel": "AP [mm] (anterior +)",
-         "series": [{"label": "AP", "values": kin["ap_mm"]}]},
-        {"title": "Axial force", "ylabel": "Force [N]",
-         "series": [{"label": "applied", "values": app["axial_force_N"], "style": "--"},
-                    {"label": "contact, total", "values": -F[:, 2]},
-                    {"label": "medial", "values": -res.force_N[:, 1, 2]},
-                    {"label": "lateral", "values": -res.force_N[:, 0, 2]}]},
-        {"title": "AP force and IE torque on the tibia", "ylabel": "AP force [N]",
-         "series": [{"label": "AP applied", "values": np.nan_to_num(app["ap_force_N"]), "style": "--"},
-                    {"label": "AP contact", "values": F[:, 0]}],
-         "ylabel_right": "IE torque [N m]",
-         "series_right": [{"label": "IE applied", "values": np.nan_to_num(app["ie_torque_Nm"]), "style": "--"},
-                          {"label": "IE contact", "values": result.contact_ie_torque_Nm}]},
+        {
+            "title": "Flexion and IE rotation",
+            "ylabel": "Angle [deg]",
+            "series": [
+                {"label": "flexion", "values": kin["flexion_deg"]},
+                {"label": "IE (internal +)", "values": kin["ie_deg"]},
+                {"label": "VV (varus +)", "values": kin["vv_deg"], "style": ":"},
+            ],
+        },
+        {
+            "title": "AP translation of the tibia",
+            "ylabel": "AP [mm] (anterior +)",
+            "series": [{"label": "AP", "values": kin["ap_mm"]}],
+        },
+        {
+            "title": "Axial force",
+            "ylabel": "Force [N]",
+            "series": [
+                {"label": "applied", "values": app["axial_force_N"], "style": "--"},
+                {"label": "contact, total", "values": -F[:, 2]},
+                {"label": "medial", "values": -res.force_N[:, 1, 2]},
+                {"label": "lateral", "values": -res.force_N[:, 0, 2]},
+            ],
+        },
+        {
+            "title": "AP force and IE torque on the tibia",
+            "ylabel": "AP force [N]",
+            "series": [
+                {"label": "AP applied", "values": np.nan_to_num(app["ap_force_N"]), "style": "--"},
+                {"label": "AP contact", "values": F[:, 0]},
+            ],
+            "ylabel_right": "IE torque [N m]",
+            "series_right": [
+                {"label": "IE applied", "values": np.nan_to_num(app["ie_torque_Nm"]), "style": "--"},
+                {"label": "IE contact", "values": result.contact_ie_torque_Nm},
+            ],
+        },
     ]
     return figure_cycle_2x2(result.percent, panels)
 
 
 def write_contact_results(result: ContactCycleResult, out_dir: str | Path) -> Path:
     """Write the results folder of a contact cycle (whole or not at all); returns its path."""
-    from .io import (figure_surface_map, figure_surface_maps, result_folder, save_figure, write_csv, write_json,
-                     write_toml, write_vtu_series)
+    from .io import (
+        figure_surface_map,
+        figure_surface_maps,
+        result_folder,
+        save_figure,
+        write_csv,
+        write_json,
+        write_toml,
+        write_vtu_series,
+    )
 
     config: Config = result.extras.get("config") or Config.default()
     implant = result.extras.get("implant")
@@ -140,25 +170,49 @@ def write_contact_results(result: ContactCycleResult, out_dir: str | Path) -> Pa
             outline = implant.outline_xy if implant is not None else None
             vmax = float(max(p[incs].max(), 1e-9))
             titles = [f"{result.percent[k]:.1f} % of the cycle" for k in incs]
-            save_figure(figure_surface_maps(xy, inlay.triangles, [p[k] for k in incs], titles,
-                                            label="Contact pressure [MPa]", outline_xy=outline,
-                                            side=inlay.knee_side, cmap="inferno"),
-                        tmp / "pressure_maps.png")
+            save_figure(
+                figure_surface_maps(
+                    xy,
+                    inlay.triangles,
+                    [p[k] for k in incs],
+                    titles,
+                    label="Contact pressure [MPa]",
+                    outline_xy=outline,
+                    side=inlay.knee_side,
+                    cmap="inferno",
+                ),
+                tmp / "pressure_maps.png",
+            )
             for k, title in zip(incs, titles, strict=True):
-                save_figure(figure_surface_map(xy, inlay.triangles, p[k], title=f"Contact pressure, {title}",
-                                               label="Contact pressure [MPa]", vmin=0.0, vmax=vmax,
-                                               outline_xy=outline, side=inlay.knee_side, cmap="inferno"),
-                            tmp / f"pressure_{result.percent[k]:05.1f}pct.png")
+                save_figure(
+                    figure_surface_map(
+                        xy,
+                        inlay.triangles,
+                        p[k],
+                        title=f"Contact pressure, {title}",
+                        label="Contact pressure [MPa]",
+                        vmin=0.0,
+                        vmax=vmax,
+                        outline_xy=outline,
+                        side=inlay.knee_side,
+                        cmap="inferno",
+                    ),
+                    tmp / f"pressure_{result.percent[k]:05.1f}pct.png",
+                )
         if config.output.vtu:
             f = result.fields
-            steps = [{
-                "pressure_MPa": f.pressure_MPa[k],
-                "penetration_mm": f.penetration_mm[k].clip(-1.0, None),
-                "contact_fraction": f.contact_fraction[k],
-                "slip_mm": f.slip_mm[k],
-                "thickness_mm": inlay.thickness,
-                "condyle": inlay.condyle.astype(float),
-            } for k in incs]
-            write_vtu_series(tmp, "pressure", inlay.points, inlay.triangles, steps,
-                             [float(result.percent[k]) for k in incs])
+            steps = [
+                {
+                    "pressure_MPa": f.pressure_MPa[k],
+                    "penetration_mm": f.penetration_mm[k].clip(-1.0, None),
+                    "contact_fraction": f.contact_fraction[k],
+                    "slip_mm": f.slip_mm[k],
+                    "thickness_mm": inlay.thickness,
+                    "condyle": inlay.condyle.astype(float),
+                }
+                for k in incs
+            ]
+            write_vtu_series(
+                tmp, "pressure", inlay.points, inlay.triangles, steps, [float(result.percent[k]) for k in incs]
+            )
     return out

@@ -68,15 +68,29 @@ DOF_SIGN = np.array([-1.0, -1.0, 1.0, -1.0, -1.0, -1.0])
 DOF_IS_ANGLE = np.array([False, False, False, True, True, True])
 #: Units of the user-facing kinematic channels.
 KINEMATIC_UNITS: dict[str, str] = {
-    "ap": "mm", "ml": "mm", "axial": "mm", "ie": "deg", "vv": "deg", "flexion": "deg",
+    "ap": "mm",
+    "ml": "mm",
+    "axial": "mm",
+    "ie": "deg",
+    "vv": "deg",
+    "flexion": "deg",
 }
 #: Names and units of the load channel conjugate to each degree of freedom.
 LOAD_NAMES: dict[str, str] = {
-    "ap": "ap_force_N", "ml": "ml_force_N", "axial": "axial_force_N",
-    "ie": "ie_torque_Nm", "vv": "vv_torque_Nm", "flexion": "flexion_torque_Nm",
+    "ap": "ap_force_N",
+    "ml": "ml_force_N",
+    "axial": "axial_force_N",
+    "ie": "ie_torque_Nm",
+    "vv": "vv_torque_Nm",
+    "flexion": "flexion_torque_Nm",
 }
 LOAD_UNITS: dict[str, str] = {
-    "ap": "N", "ml": "N", "axial": "N", "ie": "N m", "vv": "N m", "flexion": "N m",
+    "ap": "N",
+    "ml": "N",
+    "axial": "N",
+    "ie": "N m",
+    "vv": "N m",
+    "flexion": "N m",
 }
 
 _DEG = np.pi / 180.0

@@ -39,8 +39,14 @@ class Implant:
     """Pose of the femur in the tibial frame as assembled (mm, rad): the femur touches the inlay."""
 
     @classmethod
-    def builtin(cls, params: ImplantParams = ImplantParams(), *, inlay_resolution_mm: float = 0.9,
-                femur_resolution_mm: float = 0.5, knee_side: str = "right") -> Implant:
+    def builtin(
+        cls,
+        params: ImplantParams = ImplantParams(),
+        *,
+        inlay_resolution_mm: float = 0.9,
+        femur_resolution_mm: float = 0.5,
+        knee_side: str = "right",
+    ) -> Implant:
         """The built-in ultra-congruent implant (see :mod:`warpwear.geometry.implant`) meshed at the
         given resolutions (the paper: 0.9 mm on the inlay's and 0.5 mm on the femur's contact surfaces)."""
         fm = femur_mesh(params, femur_resolution_mm)
@@ -53,17 +59,27 @@ class Implant:
             femur_mesh=fm,
             inlay_mesh=im,
             name="builtin-uc",
-            description=("built-in parametric ultra-congruent cruciate-sacrificing implant (not the Innex "
-                         f"implant of the reference paper), inlay {inlay_resolution_mm} mm, femur "
-                         f"{femur_resolution_mm} mm"),
+            description=(
+                "built-in parametric ultra-congruent cruciate-sacrificing implant (not the Innex "
+                f"implant of the reference paper), inlay {inlay_resolution_mm} mm, femur "
+                f"{femur_resolution_mm} mm"
+            ),
             params=params,
             reference_pose=pose,
         )
 
     @classmethod
-    def from_files(cls, femur_path: str | Path, inlay_path: str | Path, *, femur_frame: MeshFrame = MeshFrame(),
-                   inlay_frame: MeshFrame = MeshFrame(), knee_side: str = "right",
-                   max_normal_angle_deg: float = 70.0, max_gap_mm: float = 2.0) -> Implant:
+    def from_files(
+        cls,
+        femur_path: str | Path,
+        inlay_path: str | Path,
+        *,
+        femur_frame: MeshFrame = MeshFrame(),
+        inlay_frame: MeshFrame = MeshFrame(),
+        knee_side: str = "right",
+        max_normal_angle_deg: float = 70.0,
+        max_gap_mm: float = 2.0,
+    ) -> Implant:
         """A user's implant from two mesh files.
 
         ``femur_frame`` maps the femur file into the femoral frame (its ``origin`` is the midpoint of the
@@ -78,8 +94,10 @@ class Implant:
         art = articulating_faces(im, max_normal_angle_deg=max_normal_angle_deg)
         # placement: the femoral origin as seen in the inlay's frame
         if tuple(femur_frame.axes) != tuple(inlay_frame.axes) or femur_frame.mirror != inlay_frame.mirror:
-            raise MeshError("the femur and inlay frames must use the same axes and mirroring (one assembly); "
-                            f"got femur axes {femur_frame.axes} and inlay axes {inlay_frame.axes}")
+            raise MeshError(
+                "the femur and inlay frames must use the same axes and mirroring (one assembly); "
+                f"got femur axes {femur_frame.axes} and inlay axes {inlay_frame.axes}"
+            )
         # the femoral origin (femur file units) in inlay file units, mapped into the tibial frame
         origin = np.asarray(femur_frame.origin, float) * femur_frame.scale_mm / inlay_frame.scale_mm
         t = (inlay_frame.transform() @ np.append(origin, 1.0))[:3]

@@ -32,5 +32,6 @@ def resolve_device(device: str | None) -> str:
         return str(wp.get_device(name))
     except Exception as exc:  # warp raises a plain RuntimeError for unknown devices
         available = ", ".join(str(d) for d in wp.get_devices())
-        raise ConfigError(f"device {name!r} is not available here (available: {available}); "
-                          f"use --device cpu") from exc
+        raise ConfigError(
+            f"device {name!r} is not available here (available: {available}); use --device cpu"
+        ) from exc

@@ -57,8 +57,10 @@ def condyle_resultants(fields: ContactFields, inlay) -> CondyleResultants:
         out["area"].append((fields.contact_fraction[:, sel] * inlay.areas[None, sel]).sum(axis=1))
         out["peak"].append(fields.pressure_MPa[:, sel].max(axis=1) if sel.any() else np.zeros(K))
     return CondyleResultants(
-        force_N=np.stack(out["force"], 1), moment_Nmm=np.stack(out["moment"], 1),
-        centre_of_pressure_mm=np.stack(out["cop"], 1), contact_area_mm2=np.stack(out["area"], 1),
+        force_N=np.stack(out["force"], 1),
+        moment_Nmm=np.stack(out["moment"], 1),
+        centre_of_pressure_mm=np.stack(out["cop"], 1),
+        contact_area_mm2=np.stack(out["area"], 1),
         peak_pressure_MPa=np.stack(out["peak"], 1),
     )
 
@@ -87,9 +89,12 @@ class ContactCycleResult:
         """Tibial kinematics per increment [mm, deg]: flexion, ap, ml, ie, vv and the femoral height."""
         kin = pose_to_kinematics(self.solution.poses)
         return {
-            "flexion_deg": kin[:, DOF_INDEX["flexion"]], "ap_mm": kin[:, DOF_INDEX["ap"]],
-            "ml_mm": kin[:, DOF_INDEX["ml"]], "ie_deg": kin[:, DOF_INDEX["ie"]],
-            "vv_deg": kin[:, DOF_INDEX["vv"]], "axial_position_mm": kin[:, DOF_INDEX["axial"]],
+            "flexion_deg": kin[:, DOF_INDEX["flexion"]],
+            "ap_mm": kin[:, DOF_INDEX["ap"]],
+            "ml_mm": kin[:, DOF_INDEX["ml"]],
+            "ie_deg": kin[:, DOF_INDEX["ie"]],
+            "vv_deg": kin[:, DOF_INDEX["vv"]],
+            "axial_position_mm": kin[:, DOF_INDEX["axial"]],
         }
 
     @property
@@ -118,9 +123,17 @@ class ContactCycleResult:
         """The applied (commanded) loads on the tibia per increment; NaN where a DOF is displacement-controlled."""
         K = len(self.percent)
         out = {"axial_force_N": np.asarray(self.bc.axial_force_N, dtype=float)}
-        for dof, name in (("ap", "ap_force_N"), ("ie", "ie_torque_Nm"), ("ml", "ml_force_N"), ("vv", "vv_torque_Nm")):
-            out[name] = (np.asarray(self.bc.targets[dof], dtype=float) if self.bc.modes[dof] == "force"
-                         else np.full(K, np.nan))
+        for dof, name in (
+            ("ap", "ap_force_N"),
+            ("ie", "ie_torque_Nm"),
+            ("ml", "ml_force_N"),
+            ("vv", "vv_torque_Nm"),
+        ):
+            out[name] = (
+                np.asarray(self.bc.targets[dof], dtype=float)
+                if self.bc.modes[dof] == "force"
+                else np.full(K, np.nan)
+            )
         return out
 
     @property
@@ -148,7 +161,8 @@ class ContactCycleResult:
             "ie_min_max_deg": [float(kin["ie_deg"].min()), float(kin["ie_deg"].max())],
             "vv_min_max_deg": [float(kin["vv_deg"].min()), float(kin["vv_deg"].max())],
             "medial_load_share_at_peak_axial": float(
-                self.resultants.force_N[np.argmax(ax), 1, 2] / self.contact_force_N[np.argmax(ax), 2]),
+                self.resultants.force_N[np.argmax(ax), 1, 2] / self.contact_force_N[np.argmax(ax), 2]
+            ),
             "max_edge_load_fraction": float(edge.max()),
             "increments": int(len(self.percent)),
             "nodes": int(self.inlay.node_count),
@@ -160,16 +174,29 @@ class ContactCycleResult:
         }
 
 
-def solve_contact_cycle(model: ContactModel, bc, params: SolverParams = SolverParams(), *,
-                        initial: np.ndarray | None = None, progress=None) -> ContactCycleResult:
+def solve_contact_cycle(
+    model: ContactModel,
+    bc,
+    params: SolverParams = SolverParams(),
+    *,
+    initial: np.ndarray | None = None,
+    progress=None,
+) -> ContactCycleResult:
     """Solve one cycle of ``bc`` on ``model`` and compute its per-node fields and resultants."""
     t0 = time.perf_counter()
     sol = solve_cycle(model, bc, params, initial=initial, progress=progress)
     fields = model.fields(sol.poses, sol.poses_prev)
     res = condyle_resultants(fields, model.inlay)
     device = getattr(model, "device", "cpu")
-    return ContactCycleResult(bc=bc, solution=sol, fields=fields, resultants=res, inlay=model.inlay,
-                              runtime_s=time.perf_counter() - t0, device=str(device))
+    return ContactCycleResult(
+        bc=bc,
+        solution=sol,
+        fields=fields,
+        resultants=res,
+        inlay=model.inlay,
+        runtime_s=time.perf_counter() - t0,
+        device=str(device),
+    )
 
 
 def contact_model_for(implant, params, device: str = "cpu") -> ElasticFoundation:

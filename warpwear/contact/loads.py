@@ -32,8 +32,9 @@ def _angular_velocities(q, xp=np):
     return xp.stack([w_psi, w_phi, w_theta], 1)
 
 
-def external_generalized_force(q, axial_force_N, loads: dict, *, axial_point_xy=(0.0, 0.0), xp=np,
-                               jacobian: bool = True):
+def external_generalized_force(
+    q, axial_force_N, loads: dict, *, axial_point_xy=(0.0, 0.0), xp=np, jacobian: bool = True
+):
     """Generalised force on the femur of the loads the machine applies to the tibia.
 
     Parameters

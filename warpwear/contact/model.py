@@ -86,8 +86,13 @@ class ContactParams:
     def as_array(self, time_step_s: float) -> np.ndarray:
         """The differentiable parameter array of the kernels for increments of ``time_step_s``:
         (K [MPa], mu [-], regularisation slip [mm])."""
-        return np.array([self.confined_modulus_MPa, self.friction_coefficient,
-                         self.friction_transition_velocity_mm_per_s * time_step_s])
+        return np.array(
+            [
+                self.confined_modulus_MPa,
+                self.friction_coefficient,
+                self.friction_transition_velocity_mm_per_s * time_step_s,
+            ]
+        )
 
     def replace(self, **changes) -> ContactParams:
         return dataclasses.replace(self, **changes)
@@ -126,7 +131,9 @@ class ContactFields:
     friction_force_N: np.ndarray  # (K, N, 3) on the inlay
     slip_mm: np.ndarray  # (K, N, 3) sliding of the femur over the node since the previous increment
     generalized_force: np.ndarray  # (K, N, 6) on the femur
-    face: np.ndarray  # (K, N) closest femoral face (-1: none within the search radius)
+    face: (
+        np.ndarray
+    )  # (K, N) femoral face of the foot point (-1: none within the search radius; -(f+2): edge of f)
     bary: np.ndarray  # (K, N, 3) barycentric coordinates of the foot point
 
 
@@ -136,8 +143,15 @@ class ContactModel(Protocol):
     inlay: InlaySurface
     femur: FemurSurface
 
-    def evaluate(self, poses: np.ndarray, poses_prev: np.ndarray, *, jacobian: bool = True,
-                 rows: np.ndarray | None = None, cycle_increments: int | None = None) -> ContactEvaluation: ...
+    def evaluate(
+        self,
+        poses: np.ndarray,
+        poses_prev: np.ndarray,
+        *,
+        jacobian: bool = True,
+        rows: np.ndarray | None = None,
+        cycle_increments: int | None = None,
+    ) -> ContactEvaluation: ...
 
     def fields(self, poses: np.ndarray, poses_prev: np.ndarray) -> ContactFields: ...
 
@@ -156,8 +170,13 @@ class ElasticFoundation:
     walk over the face adjacency instead of a BVH query.
     """
 
-    def __init__(self, femur: FemurSurface, inlay: InlaySurface, params: ContactParams = ContactParams(),
-                 device: str = "cpu"):
+    def __init__(
+        self,
+        femur: FemurSurface,
+        inlay: InlaySurface,
+        params: ContactParams = ContactParams(),
+        device: str = "cpu",
+    ):
         import warp as wp
 
         from ..warp_runtime import init_warp
@@ -194,9 +213,13 @@ class ElasticFoundation:
         self._grid_cell = float(cell_mm)
         self._grid_face = wp.zeros(dims, dtype=wp.int32, device=self.device)
         self._grid_dist = wp.zeros(dims, dtype=wp.float32, device=self.device)
-        wp.launch(seed_grid, dim=dims,
-                  inputs=[self._mesh.id, self._grid_origin, self._grid_cell, float(margin + 2.0 * cell_mm)],
-                  outputs=[self._grid_face, self._grid_dist], device=self.device)
+        wp.launch(
+            seed_grid,
+            dim=dims,
+            inputs=[self._mesh.id, self._grid_origin, self._grid_cell, float(margin + 2.0 * cell_mm)],
+            outputs=[self._grid_face, self._grid_dist],
+            device=self.device,
+        )
 
     def set_inlay(self, inlay: InlaySurface) -> None:
         """Use a new (e.g. worn) articulating surface with the same nodes; keeps the face caches."""
@@ -216,6 +239,7 @@ class ElasticFoundation:
         if getattr(self, "_K", -1) > 0:
             # the nodes moved (wear, creep): clearances measured on the old surface are void
             self._clearance.fill_(-1.0e30)
+
     def set_time_step(self, time_step_s: float) -> None:
         """Duration of one increment [s] (sets the friction regularisation slip)."""
         self.time_step_s = float(time_step_s)
@@ -233,6 +257,7 @@ class ElasticFoundation:
             return
         d, N = self.device, self.inlay.node_count
         self._K = K
+        self._fields_K = None
         self._cache = wp.full((K, N), -1, dtype=wp.int32, device=d)
         # per pair: lower bound of the clearance and the odometer reading when it was measured
         self._clearance = wp.full((K, N), -1.0e30, dtype=wp.float32, device=d)
@@ -253,10 +278,15 @@ class ElasticFoundation:
             d = self.device
             self._batches[B] = {
                 "batch": wp.zeros((B, BATCH_WIDTH), dtype=wp.float64, device=d),
-                "frames": (wp.zeros(B, dtype=wp.mat33d, device=d), wp.zeros(B, dtype=wp.vec3d, device=d),
-                           wp.zeros((B, 3), dtype=wp.mat33d, device=d), wp.zeros((B, 3, 3), dtype=wp.mat33d, device=d),
-                           wp.zeros(B, dtype=wp.mat33d, device=d), wp.zeros(B, dtype=wp.vec3d, device=d),
-                           wp.zeros((B, 3), dtype=wp.mat33d, device=d)),
+                "frames": (
+                    wp.zeros(B, dtype=wp.mat33d, device=d),
+                    wp.zeros(B, dtype=wp.vec3d, device=d),
+                    wp.zeros((B, 3), dtype=wp.mat33d, device=d),
+                    wp.zeros((B, 3, 3), dtype=wp.mat33d, device=d),
+                    wp.zeros(B, dtype=wp.mat33d, device=d),
+                    wp.zeros(B, dtype=wp.vec3d, device=d),
+                    wp.zeros((B, 3), dtype=wp.mat33d, device=d),
+                ),
                 "out": wp.zeros((B, OUT_WIDTH), dtype=wp.float64, device=d),
                 "host": np.zeros((B, BATCH_WIDTH)),
             }
@@ -287,15 +317,28 @@ class ElasticFoundation:
         buf["batch"].assign(host)
         key = ("frames", B)
         if key not in self._cmds:
-            self._cmds[key] = wp.launch(pose_frames, dim=B, inputs=[buf["batch"]], outputs=list(buf["frames"]),
-                                        device=self.device, record_cmd=True)
+            self._cmds[key] = wp.launch(
+                pose_frames,
+                dim=B,
+                inputs=[buf["batch"]],
+                outputs=list(buf["frames"]),
+                device=self.device,
+                record_cmd=True,
+            )
         self._cmds[key].launch()
         return buf
 
     # -- ContactModel --------------------------------------------------------------------------------
 
-    def evaluate(self, poses: np.ndarray, poses_prev: np.ndarray, *, jacobian: bool = True,
-                 rows: np.ndarray | None = None, cycle_increments: int | None = None) -> ContactEvaluation:
+    def evaluate(
+        self,
+        poses: np.ndarray,
+        poses_prev: np.ndarray,
+        *,
+        jacobian: bool = True,
+        rows: np.ndarray | None = None,
+        cycle_increments: int | None = None,
+    ) -> ContactEvaluation:
         """Evaluate the increments ``rows`` (default: all) of a cycle of ``cycle_increments`` (default:
         ``len(poses)``) at ``poses`` (B, 6) with previous poses ``poses_prev`` (B, 6)."""
         import warp as wp
@@ -318,13 +361,35 @@ class ElasticFoundation:
                 contact_newton,
                 dim=(B, self.inlay.node_count),
                 inputs=[
-                    self._mesh.id, self._fverts, self._fnormals, self._ffaces, self._fcurv, self._fadj,
-                    self._nodes, self._nnormals, self._nareas, self._nthick, self._nedge,
-                    f[0], f[1], f[2], f[3], f[4], f[5], f[6],
-                    self._grid_origin, self._grid_cell, self._grid_face, self._grid_dist,
-                    buf["batch"], self._odometer_wp,
-                    self._params, self.params.law_id, float(self.params.search_radius_mm),
-                    float(self.params.edge_width_mm), int(jacobian),
+                    self._mesh.id,
+                    self._fverts,
+                    self._fnormals,
+                    self._ffaces,
+                    self._fcurv,
+                    self._fadj,
+                    self._nodes,
+                    self._nnormals,
+                    self._nareas,
+                    self._nthick,
+                    self._nedge,
+                    f[0],
+                    f[1],
+                    f[2],
+                    f[3],
+                    f[4],
+                    f[5],
+                    f[6],
+                    self._grid_origin,
+                    self._grid_cell,
+                    self._grid_face,
+                    self._grid_dist,
+                    buf["batch"],
+                    self._odometer_wp,
+                    self._params,
+                    self.params.law_id,
+                    float(self.params.search_radius_mm),
+                    float(self.params.edge_width_mm),
+                    int(jacobian),
                 ],
                 outputs=[self._cache, self._clearance, self._odometer_at, buf["out"]],
                 device=self.device,
@@ -344,7 +409,8 @@ class ElasticFoundation:
         )
 
     def foot_points(self, poses: np.ndarray) -> tuple:
-        """Closest femoral face and barycentric coordinates of every (increment, node), as warp arrays."""
+        """Femoral face (-1 where no contact is possible) and barycentric coordinates of the foot point of
+        every (increment, node), as warp arrays."""
         import warp as wp
 
         from ..kernels.contact_newton import foot_points
@@ -352,15 +418,53 @@ class ElasticFoundation:
         poses = np.asarray(poses, dtype=np.float64)
         K, N = len(poses), self.inlay.node_count
         self._ensure(K)
+        self._advance_odometer(np.arange(K), poses)
         buf = self._upload(poses, poses, np.arange(K))
-        bary = wp.zeros((K, N), dtype=wp.vec3d, device=self.device)
+        out = self._field_buffers(K)
         cur = buf["frames"]
-        wp.launch(foot_points, dim=(K, N),
-                  inputs=[self._mesh.id, self._fverts, self._ffaces, self._fadj, self._nodes, cur[0], cur[1],
-                          self._grid_origin, self._grid_cell, self._grid_face, self._grid_dist,
-                          float(self.params.search_radius_mm)],
-                  outputs=[self._cache, bary], device=self.device)
-        return self._cache, bary
+        wp.launch(
+            foot_points,
+            dim=(K, N),
+            inputs=[
+                self._mesh.id,
+                self._fverts,
+                self._ffaces,
+                self._fadj,
+                self._nodes,
+                cur[0],
+                cur[1],
+                self._grid_origin,
+                self._grid_cell,
+                self._grid_face,
+                self._grid_dist,
+                self._clearance,
+                self._odometer_at,
+                self._odometer_wp,
+                float(self.params.search_radius_mm),
+            ],
+            outputs=[self._cache, out["bary"], out["contact_face"]],
+            device=self.device,
+        )
+        return out["contact_face"], out["bary"]
+
+    def _field_buffers(self, K: int) -> dict:
+        """Per-pair output arrays of the field kernels (every entry is written by each launch)."""
+        import warp as wp
+
+        from ..kernels.contact_funcs import vec6d
+
+        if getattr(self, "_fields_K", None) != K:
+            d, N = self.device, self.inlay.node_count
+            self._fields_K = K
+            self._fields_out = {
+                "bary": wp.empty((K, N), dtype=wp.vec3d, device=d),
+                "contact_face": wp.empty((K, N), dtype=wp.int32, device=d),
+                "fields": [
+                    wp.empty((K, N), dtype=t, device=d)
+                    for t in (wp.float64, wp.float64, wp.float64, wp.vec3d, wp.vec3d, wp.vec3d, vec6d)
+                ],
+            }
+        return self._fields_out
 
     def fields(self, poses: np.ndarray, poses_prev: np.ndarray) -> ContactFields:
         import warp as wp
@@ -374,22 +478,40 @@ class ElasticFoundation:
         d = self.device
         pose_arr = wp.array(poses, dtype=vec6d, device=d)
         prev_arr = wp.array(np.asarray(poses_prev, dtype=np.float64), dtype=vec6d, device=d)
-        outs = [wp.zeros((K, N), dtype=t, device=d)
-                for t in (wp.float64, wp.float64, wp.float64, wp.vec3d, wp.vec3d, wp.vec3d, vec6d)]
+        outs = self._field_buffers(K)["fields"]
         wp.launch(
             contact_fields,
             dim=(K, N),
-            inputs=[self._fverts, self._fnormals, self._ffaces, self._fcurv, self._nodes, self._nnormals,
-                    self._nareas, self._nthick, pose_arr, prev_arr, face, bary,
-                    self._params, self.params.law_id],
+            inputs=[
+                self._fverts,
+                self._fnormals,
+                self._ffaces,
+                self._fcurv,
+                self._nodes,
+                self._nnormals,
+                self._nareas,
+                self._nthick,
+                pose_arr,
+                prev_arr,
+                face,
+                bary,
+                self._params,
+                self.params.law_id,
+            ],
             outputs=outs,
             device=d,
         )
         o = [a.numpy() for a in outs]
         return ContactFields(
-            penetration_mm=o[0], pressure_MPa=o[1], contact_fraction=o[2], normal_force_N=o[3],
-            friction_force_N=o[4], slip_mm=o[5], generalized_force=o[6],
-            face=face.numpy().copy(), bary=bary.numpy(),
+            penetration_mm=o[0],
+            pressure_MPa=o[1],
+            contact_fraction=o[2],
+            normal_force_N=o[3],
+            friction_force_N=o[4],
+            slip_mm=o[5],
+            generalized_force=o[6],
+            face=face.numpy().copy(),
+            bary=bary.numpy(),
         )
 
     def vertical_clearance(self, poses: np.ndarray) -> np.ndarray:
@@ -399,8 +521,8 @@ class ElasticFoundation:
         """
         import warp as wp
 
-        from ..kernels.geometry import femur_clearance
         from ..frame import rotation
+        from ..kernels.geometry import femur_clearance
 
         poses = np.asarray(poses, dtype=np.float64)
         K = len(poses)
@@ -409,8 +531,17 @@ class ElasticFoundation:
         stride = max(1, self.inlay.node_count // 1500)
         nodes = wp.array(self.inlay.points[::stride], dtype=wp.vec3d, device=self.device)
         out = wp.zeros((K, nodes.shape[0]), dtype=wp.float64, device=self.device)
-        wp.launch(femur_clearance, dim=(K, nodes.shape[0]),
-                  inputs=[self._mesh.id, nodes, wp.array(R, dtype=wp.mat33d, device=self.device),
-                          wp.array(poses[:, :3], dtype=wp.vec3d, device=self.device), 50.0],
-                  outputs=[out], device=self.device)
+        wp.launch(
+            femur_clearance,
+            dim=(K, nodes.shape[0]),
+            inputs=[
+                self._mesh.id,
+                nodes,
+                wp.array(R, dtype=wp.mat33d, device=self.device),
+                wp.array(poses[:, :3], dtype=wp.vec3d, device=self.device),
+                50.0,
+            ],
+            outputs=[out],
+            device=self.device,
+        )
         return out.numpy().min(axis=1)

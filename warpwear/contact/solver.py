@@ -66,8 +66,15 @@ class SolverParams:
     """Start a cold solve by stepping through the cycle one increment at a time (see _sweep_start)."""
 
     def __post_init__(self):
-        for name in ("tol_force_N", "tol_moment_Nmm", "max_step_mm", "max_step_deg", "initial_penetration_mm",
-                     "max_free_translation_mm", "max_free_rotation_deg"):
+        for name in (
+            "tol_force_N",
+            "tol_moment_Nmm",
+            "max_step_mm",
+            "max_step_deg",
+            "initial_penetration_mm",
+            "max_free_translation_mm",
+            "max_free_rotation_deg",
+        ):
             v = getattr(self, name)
             if not (np.isfinite(v) and v > 0):
                 raise ConfigError(f"[solver] {name} = {v} must be a positive number")
@@ -133,12 +140,22 @@ def prescribed_poses(bc) -> np.ndarray:
 
 
 def _applied(bc) -> dict:
-    return {dof: np.asarray(bc.targets[dof], dtype=np.float64) for dof in ("ap", "ml", "ie", "vv")
-            if bc.modes[dof] == "force"}
+    return {
+        dof: np.asarray(bc.targets[dof], dtype=np.float64)
+        for dof in ("ap", "ml", "ie", "vv")
+        if bc.modes[dof] == "force"
+    }
 
 
-def residual(model: ContactModel, bc, poses: np.ndarray, poses_prev: np.ndarray, *, jacobian: bool = True,
-             rows: np.ndarray | None = None):
+def residual(
+    model: ContactModel,
+    bc,
+    poses: np.ndarray,
+    poses_prev: np.ndarray,
+    *,
+    jacobian: bool = True,
+    rows: np.ndarray | None = None,
+):
     """Total generalised force on the femur at the increments ``rows`` (default: all), its tangents and
     the contact statistics; ``poses`` and ``poses_prev`` hold one row per evaluated increment.
 
@@ -207,15 +224,23 @@ def _lift_and_drop(model: ContactModel, poses: np.ndarray, penetration: float, r
         k = int(np.argmax(clearance >= 49.0)) if rows is None else int(rows[0])
         raise ContactLostError(
             f"at increment {k} the femur does not lie over the inlay at all (no vertical contact found): "
-            "check the component frames or the prescribed AP/ML/IE kinematics", increment=k)
+            "check the component frames or the prescribed AP/ML/IE kinematics",
+            increment=k,
+        )
     out = poses.copy()
     out[:, az] = lifted[:, az] - clearance - penetration
     return out
 
 
-def solve_cycle(model: ContactModel, bc, params: SolverParams = SolverParams(), *,
-                initial: np.ndarray | None = None, first_prev: np.ndarray | None = None,
-                progress=None) -> CycleSolution:
+def solve_cycle(
+    model: ContactModel,
+    bc,
+    params: SolverParams = SolverParams(),
+    *,
+    initial: np.ndarray | None = None,
+    first_prev: np.ndarray | None = None,
+    progress=None,
+) -> CycleSolution:
     """Solve the quasi-static equilibrium of every increment of ``bc`` (a BoundaryConditions).
 
     ``initial`` (K, 6) warm-starts the free components (e.g. the previous wear step's solution); without
@@ -258,8 +283,10 @@ def solve_cycle(model: ContactModel, bc, params: SolverParams = SolverParams(), 
         history.append(float(np.abs(r / tol).max()))
         if _DEBUG:
             worst = np.argmax(np.abs(r / tol), axis=1)
-            print(f"  it {it}: unconverged {int((~ok).sum())}, worst dof counts {np.bincount(worst[~ok], minlength=len(fi))}, "
-                  f"max {history[-1]:.3g}")
+            print(
+                f"  it {it}: unconverged {int((~ok).sum())}, worst dof counts "
+                f"{np.bincount(worst[~ok], minlength=len(fi))}, max {history[-1]:.3g}"
+            )
         if progress is not None:
             progress(it, history[-1])
         if ok.all():
@@ -289,13 +316,26 @@ def solve_cycle(model: ContactModel, bc, params: SolverParams = SolverParams(), 
             tprev = _shift(trial, params.periodic, first_prev)
             R, D, L, ev = residual(model, bc, trial, tprev)
             corr = np.linalg.solve(Dff, -R[:, fi][..., None])[..., 0]
-            bad = (np.linalg.norm(corr * weight, axis=1) > (1.0 - alpha / 4.0) * newton_norm) & ~ok
+            # a step is kept if the residual of the increment fell, or by the monotonicity test
+            shrunk = np.sum((R[:, fi] / tol) ** 2, axis=1) < np.sum((r / tol) ** 2, axis=1)
+            monotone = np.linalg.norm(corr * weight, axis=1) <= (1.0 - alpha / 4.0) * newton_norm
+            bad = ~(shrunk | monotone) & ~ok
             if not bad.any():
                 break
             lam = np.where(bad, 0.5 * lam, lam)
         if _DEBUG:
-            _TRACE.append((it, np.abs(r / tol).max(axis=1), alpha.copy(), np.linalg.norm(step * weight, axis=1),
-                           poses.copy(), r.copy(), step.copy(), ev.contact_nodes.copy()))
+            _TRACE.append(
+                (
+                    it,
+                    np.abs(r / tol).max(axis=1),
+                    alpha.copy(),
+                    np.linalg.norm(step * weight, axis=1),
+                    poses.copy(),
+                    r.copy(),
+                    step.copy(),
+                    ev.contact_nodes.copy(),
+                )
+            )
             print(f"     alpha mean {alpha[~ok].mean() if (~ok).any() else 1:.3f} min {alpha.min():.3g}")
         poses = trial
         prev = tprev
@@ -307,9 +347,17 @@ def solve_cycle(model: ContactModel, bc, params: SolverParams = SolverParams(), 
         _raise_not_converged(bc, poses, r, tol, ev, free, params, it)
     _check_dislocation(bc, poses, ev, free, params, strict=True)
     return CycleSolution(
-        poses=poses, poses_prev=prev, free=free, residual=r, iterations=it, increment_iterations=converged_at,
-        normal_force_N=ev.normal_force_N, edge_force_N=ev.edge_force_N, contact_nodes=ev.contact_nodes,
-        runtime_s=time.perf_counter() - t0, history=history,
+        poses=poses,
+        poses_prev=prev,
+        free=free,
+        residual=r,
+        iterations=it,
+        increment_iterations=converged_at,
+        normal_force_N=ev.normal_force_N,
+        edge_force_N=ev.edge_force_N,
+        contact_nodes=ev.contact_nodes,
+        runtime_s=time.perf_counter() - t0,
+        history=history,
     )
 
 
@@ -346,7 +394,7 @@ def _sweep_start(model: ContactModel, bc, params: SolverParams, first_prev: np.n
     for n, k in enumerate(order):
         q = base[k].copy()
         if n == 0:
-            q = _lift_and_drop(model, base[k:k + 1], params.initial_penetration_mm, rows=[k])[0]
+            q = _lift_and_drop(model, base[k : k + 1], params.initial_penetration_mm, rows=[k])[0]
             prev = q.copy() if first_prev is None or params.periodic else np.asarray(first_prev, float)
         else:
             q[fi] = solved[-1][fi]
@@ -399,8 +447,12 @@ def _check_dislocation(bc, poses, ev, free, params: SolverParams, *, strict: boo
     from ..frame import pose_to_kinematics
 
     kin = pose_to_kinematics(poses)
-    for dof, limit, unit in (("ap", params.max_free_translation_mm, "mm"), ("ml", params.max_free_translation_mm, "mm"),
-                             ("ie", params.max_free_rotation_deg, "deg"), ("vv", params.max_free_rotation_deg, "deg")):
+    for dof, limit, unit in (
+        ("ap", params.max_free_translation_mm, "mm"),
+        ("ml", params.max_free_translation_mm, "mm"),
+        ("ie", params.max_free_rotation_deg, "deg"),
+        ("vv", params.max_free_rotation_deg, "deg"),
+    ):
         j = DOF_INDEX[dof]
         if j in free and np.any(np.abs(kin[:, j]) > limit):
             k = int(np.argmax(np.abs(kin[:, j]) > limit))
@@ -409,7 +461,9 @@ def _check_dislocation(bc, poses, ev, free, params: SolverParams, *, strict: boo
                 f"(limit {limit:g} {unit}): the femur rides out of the dishes. Likely cause: the applied "
                 f"{dof.upper()} load exceeds what the conformity and the restraint can hold; reduce the load, "
                 "stiffen the restraint or use displacement control",
-                increment=k, percent=float(bc.percent[k]))
+                increment=k,
+                percent=float(bc.percent[k]),
+            )
     if not strict:
         return
     frac = ev.edge_force_N / np.maximum(ev.normal_force_N, 1e-12)
@@ -420,7 +474,10 @@ def _check_dislocation(bc, poses, ev, free, params: SolverParams, *, strict: boo
             f"{_where(bc, k)}: {100 * frac[k]:.0f} % of the contact force is carried by the rim of the inlay "
             f"(limit {100 * params.edge_load_limit:.0f} %): the femur rides over the edge (dislocation). Likely "
             "cause: the prescribed AP/IE motion exceeds what the dishes allow; reduce its amplitude, use force "
-            "control, or check the component positions", increment=k, percent=float(bc.percent[k]))
+            "control, or check the component positions",
+            increment=k,
+            percent=float(bc.percent[k]),
+        )
 
 
 def _raise_not_converged(bc, poses, r, tol, ev, free, params, iterations) -> None:
@@ -432,7 +489,9 @@ def _raise_not_converged(bc, poses, r, tol, ev, free, params, iterations) -> Non
             f"{where}: the femur lost contact with the inlay (no node in contact after {iterations} Newton "
             "iterations). Likely cause: the applied load lifts the femur off (check the sign and units of "
             "the axial force) or the prescribed kinematics pull the components apart",
-            increment=k, percent=float(bc.percent[k]))
+            increment=k,
+            percent=float(bc.percent[k]),
+        )
     _check_dislocation(bc, poses, ev, free, params, strict=True)
     names = {DOF_INDEX[d]: d for d in ("ap", "ml", "axial", "ie", "vv")}
     parts = ", ".join(f"{names[d]} {r[k, j]:.3g} {'N mm' if DOF_IS_ANGLE[d] else 'N'}" for j, d in enumerate(free))
@@ -440,7 +499,10 @@ def _raise_not_converged(bc, poses, r, tol, ev, free, params, iterations) -> Non
         f"{where}: Newton's method did not converge in {iterations} iterations (residuals: {parts}; tolerances "
         f"{params.tol_force_N} N and {params.tol_moment_Nmm} N mm). Likely cause: a near-singular equilibrium "
         "(contact on a single node or an edge, friction-locked motion); try more increments, a smaller "
-        "max_step, or raise max_iterations", increment=k, percent=float(bc.percent[k]))
+        "max_step, or raise max_iterations",
+        increment=k,
+        percent=float(bc.percent[k]),
+    )
 
 
 def replace(params: SolverParams, **changes) -> SolverParams:

@@ -49,7 +49,7 @@ class ImplantParams:
     sagittal_radius_distal_mm: float = 40.0
     """Sagittal radius of the distal condyle, centred on the flexion axis."""
     sagittal_radius_posterior_mm: float = 22.0
-    """Sagittal radius of the posterior condyle (J-curve); equal to the distal radius for a single-radius design."""
+    """Sagittal radius of the posterior condyle (J-curve); the distal radius gives a single-radius design."""
     posterior_arc_start_deg: float = 30.0
     """Flexion angle at which contact passes from the distal to the posterior arc."""
     frontal_radius_mm: float = 25.0
@@ -97,36 +97,52 @@ class ImplantParams:
             v = getattr(self, f.name)
             if not np.isfinite(v):
                 raise ConfigError(f"[implant.builtin] {f.name} = {v} is not a finite number")
-        positive = [f.name for f in dataclasses.fields(self) if f.name.endswith("_mm") and f.name
-                    not in ("outline_ap_offset_mm", "lip_start_mm", "lip_end_mm")]
+        positive = [
+            f.name
+            for f in dataclasses.fields(self)
+            if f.name.endswith("_mm") and f.name not in ("outline_ap_offset_mm", "lip_start_mm", "lip_end_mm")
+        ]
         for name in positive:
             if getattr(self, name) <= 0:
                 raise ConfigError(f"[implant.builtin] {name} = {getattr(self, name)} must be positive [mm]")
         if self.sagittal_radius_posterior_mm > self.sagittal_radius_distal_mm:
-            raise ConfigError("sagittal_radius_posterior_mm must not exceed sagittal_radius_distal_mm "
-                              "(a J-curve closes towards posterior)")
+            raise ConfigError(
+                "[implant.builtin] sagittal_radius_posterior_mm must not exceed sagittal_radius_distal_mm "
+                "(a J-curve closes towards posterior)"
+            )
         if self.tibial_frontal_radius_mm < self.frontal_radius_mm:
-            raise ConfigError(f"tibial_frontal_radius_mm ({self.tibial_frontal_radius_mm}) must be at least "
-                              f"frontal_radius_mm ({self.frontal_radius_mm}): the femoral condyle must fit in the dish")
+            raise ConfigError(
+                f"[implant.builtin] tibial_frontal_radius_mm ({self.tibial_frontal_radius_mm}) must be at least "
+                f"frontal_radius_mm ({self.frontal_radius_mm}): the femoral condyle must fit in the dish"
+            )
         for side in ("posterior", "anterior"):
             rt = getattr(self, f"tibial_sagittal_radius_{side}_mm")
             if rt < self.sagittal_radius_distal_mm:
-                raise ConfigError(f"tibial_sagittal_radius_{side}_mm ({rt}) must be at least "
-                                  f"sagittal_radius_distal_mm ({self.sagittal_radius_distal_mm})")
+                raise ConfigError(
+                    f"[implant.builtin] tibial_sagittal_radius_{side}_mm ({rt}) must be at least "
+                    f"sagittal_radius_distal_mm ({self.sagittal_radius_distal_mm})"
+                )
             if rt <= self.tibial_frontal_radius_mm:
-                raise ConfigError(f"tibial_sagittal_radius_{side}_mm must exceed tibial_frontal_radius_mm")
+                raise ConfigError(
+                    f"[implant.builtin] tibial_sagittal_radius_{side}_mm must exceed tibial_frontal_radius_mm"
+                )
         if self.condyle_width_mm / 2 >= self.frontal_radius_mm:
-            raise ConfigError("condyle_width_mm / 2 must be smaller than frontal_radius_mm")
+            raise ConfigError("[implant.builtin] condyle_width_mm / 2 must be smaller than frontal_radius_mm")
         if self.condyle_spacing_mm + self.condyle_width_mm > self.inlay_width_mm:
-            raise ConfigError("the condyles (spacing + width) are wider than the inlay: increase inlay_width_mm")
+            raise ConfigError(
+                "[implant.builtin] the condyles (spacing + width) are wider than the inlay: "
+                "increase inlay_width_mm"
+            )
         if not (-30.0 <= self.posterior_slope_deg <= 30.0):
-            raise ConfigError(f"posterior_slope_deg = {self.posterior_slope_deg} is outside [-30, 30] deg")
+            raise ConfigError(
+                f"[implant.builtin] posterior_slope_deg = {self.posterior_slope_deg} is outside [-30, 30] deg"
+            )
         if self.anterior_lip_height_mm < self.plateau_height_mm:
-            raise ConfigError("anterior_lip_height_mm must be at least plateau_height_mm")
+            raise ConfigError("[implant.builtin] anterior_lip_height_mm must be at least plateau_height_mm")
         if self.lip_end_mm <= self.lip_start_mm:
-            raise ConfigError("lip_end_mm must be larger than lip_start_mm")
+            raise ConfigError("[implant.builtin] lip_end_mm must be larger than lip_start_mm")
         if not (2.0 <= self.outline_exponent <= 8.0):
-            raise ConfigError("outline_exponent must lie in [2, 8]")
+            raise ConfigError("[implant.builtin] outline_exponent must lie in [2, 8]")
 
     @property
     def outline_semi_axes(self) -> tuple[float, float]:
@@ -292,6 +308,11 @@ def inlay_top_height(p: ImplantParams, x: np.ndarray, y: np.ndarray) -> np.ndarr
     return _smin(_smin(d_med, d_lat, p.rim_blend_mm), block, p.rim_blend_mm)
 
 
+def _cross2(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """z component of the cross product of 2D vectors (twice the signed triangle area)."""
+    return a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]
+
+
 def _outline(p: ImplantParams, n: int) -> np.ndarray:
     """``n`` points of the superelliptic outline (x, y), counter-clockwise seen from above [mm]."""
     a, b = p.outline_semi_axes
@@ -349,10 +370,10 @@ def inlay_mesh(p: ImplantParams, resolution_mm: float = 0.9) -> tuple[trimesh.Tr
     tri = Delaunay(pts2d).simplices
     # drop slivers of the convex hull that lie on the ring only (all three vertices on the ring and
     # nearly collinear)
-    area2 = np.abs(np.cross(pts2d[tri[:, 1]] - pts2d[tri[:, 0]], pts2d[tri[:, 2]] - pts2d[tri[:, 0]]))
+    area2 = np.abs(_cross2(pts2d[tri[:, 1]] - pts2d[tri[:, 0]], pts2d[tri[:, 2]] - pts2d[tri[:, 0]]))
     tri = tri[area2 > 1e-6 * h * h]
     # orient counter-clockwise seen from above
-    cr = np.cross(pts2d[tri[:, 1]] - pts2d[tri[:, 0]], pts2d[tri[:, 2]] - pts2d[tri[:, 0]])
+    cr = _cross2(pts2d[tri[:, 1]] - pts2d[tri[:, 0]], pts2d[tri[:, 2]] - pts2d[tri[:, 0]])
     tri[cr < 0] = tri[cr < 0][:, [0, 2, 1]]
     n2 = len(pts2d)
     z_top = inlay_top_height(p, pts2d[:, 0], pts2d[:, 1])

@@ -33,7 +33,9 @@ def _unit(v: np.ndarray) -> np.ndarray:
 
 def vertex_normals(points: np.ndarray, triangles: np.ndarray) -> np.ndarray:
     """Area-weighted unit vertex normals ``(N, 3)`` of a triangle surface (counter-clockwise = outward)."""
-    fn = np.cross(points[triangles[:, 1]] - points[triangles[:, 0]], points[triangles[:, 2]] - points[triangles[:, 0]])
+    fn = np.cross(
+        points[triangles[:, 1]] - points[triangles[:, 0]], points[triangles[:, 2]] - points[triangles[:, 0]]
+    )
     vn = np.zeros_like(points)
     for j in range(3):
         np.add.at(vn, triangles[:, j], fn)
@@ -43,7 +45,9 @@ def vertex_normals(points: np.ndarray, triangles: np.ndarray) -> np.ndarray:
 def nodal_areas(points: np.ndarray, triangles: np.ndarray) -> np.ndarray:
     """Nodal areas ``(N,)`` [mm^2]: one third of the area of every triangle that uses the node."""
     fa = 0.5 * np.linalg.norm(
-        np.cross(points[triangles[:, 1]] - points[triangles[:, 0]], points[triangles[:, 2]] - points[triangles[:, 0]]),
+        np.cross(
+            points[triangles[:, 1]] - points[triangles[:, 0]], points[triangles[:, 2]] - points[triangles[:, 0]]
+        ),
         axis=1,
     )
     a = np.zeros(len(points))
@@ -229,8 +233,10 @@ class InlaySurface:
         tris = remap[faces]
         normals = vertex_normals(points, tris)
         if np.mean(normals[:, 2]) <= 0:
-            raise MeshError("the articulating surface of the inlay faces down: are the normals flipped, "
-                            "or is z not the tibial axis?")
+            raise MeshError(
+                "the articulating surface of the inlay faces down: are the normals flipped, "
+                "or is z not the tibial axis?"
+            )
         areas = nodal_areas(points, tris)
         thickness = _thickness(inlay, points, normals, device)
         return cls(
@@ -282,6 +288,9 @@ def _thickness(inlay: trimesh.Trimesh, points: np.ndarray, normals: np.ndarray, 
     import warp as wp
 
     from ..kernels.geometry import ray_distance
+    from ..warp_runtime import init_warp
+
+    init_warp()
 
     mesh = wp.Mesh(
         points=wp.array(np.asarray(inlay.vertices, dtype=np.float32), dtype=wp.vec3, device=device),
@@ -296,8 +305,13 @@ def _thickness(inlay: trimesh.Trimesh, points: np.ndarray, normals: np.ndarray, 
         wp.launch(
             ray_distance,
             dim=n,
-            inputs=[mesh.id, wp.array(points, dtype=wp.vec3d, device=device), wp.array(d, dtype=wp.vec3d, device=device),
-                    1e-4, 2.0 * extent],
+            inputs=[
+                mesh.id,
+                wp.array(points, dtype=wp.vec3d, device=device),
+                wp.array(d, dtype=wp.vec3d, device=device),
+                1e-4,
+                2.0 * extent,
+            ],
             outputs=[out],
             device=device,
         )

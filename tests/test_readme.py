@@ -1,0 +1,28 @@
+"""The README's two commands are the ones CI and users run."""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _commands() -> list[str]:
+    text = (ROOT / "README.md").read_text()
+    return re.findall(r"```bash\n(.+?)\n```", text, flags=re.S)[:2]
+
+
+def test_readme_starts_with_install_run_and_test_commands():
+    """The first command installs and runs the main job, the second installs and runs the tests."""
+    run, test = _commands()
+    assert "pip install ." in run and "warpwear " in run
+    assert 'pip install ".[test]"' in test and "pytest" in test
+
+
+def test_ci_runs_the_readme_test_command():
+    """.ci/run ends with the README's test command (after its own fresh virtual environment)."""
+    _, test = _commands()
+    readme_cmd = test.split("&& ", 2)[-1]
+    ci = (ROOT / ".ci" / "run").read_text().strip().splitlines()[-1]
+    assert ci == readme_cmd

@@ -1,0 +1,39 @@
+"""The studies in studies/ run at their --smoke size and report what they claim."""
+
+from __future__ import annotations
+
+import importlib.util
+from pathlib import Path
+
+import pytest
+
+STUDIES = Path(__file__).resolve().parents[1] / "studies"
+
+
+def _load(name: str):
+    spec = importlib.util.spec_from_file_location(name, STUDIES / f"{name}.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_sphere_validation_smoke(capsys):
+    """The sphere study reports second-order convergence of the force."""
+    out = _load("sphere_validation").main(["--smoke"])
+    assert out["order_force"] > 1.5
+    assert "observed order" in capsys.readouterr().out
+
+
+def test_mesh_convergence_smoke():
+    """Peak pressure and contact area change by less than 2 % between the two smoke meshes."""
+    rows = _load("mesh_convergence").main(["--smoke"])
+    assert abs(rows[-1]["pressure_change"]) < 0.02
+    assert abs(rows[-1]["area_change"]) < 0.02
+
+
+@pytest.mark.parametrize("extra", [[]])
+def test_contact_benchmark_smoke(extra):
+    """The contact benchmark runs and reports its figures (timings are printed, never asserted)."""
+    out = _load("bench_contact").main(["--smoke", "--no-numpy", *extra])
+    assert out["nodes"] > 100 and out["increments"] == 40
+    assert out["warm_newton_iterations"] >= 1

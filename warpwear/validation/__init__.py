@@ -1,0 +1,1 @@
+"""Analytic benchmark problems of the contact model (verification against closed-form solutions)."""
