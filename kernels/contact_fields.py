@@ -16,6 +16,7 @@ import warp as wp
 from .contact_funcs import (
     P_FRICTION,
     P_MODULUS,
+    P_ONSET,
     P_SLIP,
     femur_patch,
     foundation_pressure,
@@ -90,7 +91,7 @@ def contact_fields(
     if edge == 1:
         g = -wp.length(d)
     h = node_thickness[i]
-    pp = foundation_pressure(g, h, params[P_MODULUS], law)
+    pp = foundation_pressure(g, h, params[P_MODULUS], law, params[P_ONSET])
     p = pp[0]
     area = node_areas[i]
     n_in = node_normals[i]

@@ -42,16 +42,37 @@ LOG_LAW_CAP = wp.constant(wp.float64(0.9))
 P_MODULUS = wp.constant(0)  # confined modulus K = (1 - nu) E / ((1 + nu)(1 - 2 nu)) [MPa]
 P_FRICTION = wp.constant(1)  # Coulomb friction coefficient [-]
 P_SLIP = wp.constant(2)  # friction regularisation slip [mm]
-CONTACT_PARAM_COUNT = 3
+P_ONSET = wp.constant(3)  # width of the smoothed contact onset [mm]
+CONTACT_PARAM_COUNT = 4
 
 
 @wp.func
-def foundation_pressure(g: wp.float64, h: wp.float64, modulus: wp.float64, law: int) -> wp.vec2d:
-    """Pressure [MPa] and its derivative [MPa/mm] of the elastic foundation at penetration ``g`` [mm].
+def foundation_pressure(g_raw: wp.float64, h: wp.float64, modulus: wp.float64, law: int, onset: wp.float64
+                        ) -> wp.vec2d:
+    """Pressure [MPa] and its derivative [MPa/mm] of the elastic foundation at penetration ``g_raw`` [mm].
 
     ``law`` 0: linear, ``p = K g / h``. ``law`` 1: Blankevoort (1991) logarithmic law
     ``p = -K ln(1 - g / h)``, continued linearly beyond ``g / h = 0.9``. Zero for ``g <= 0``.
+
+    The onset of contact is rounded over ``onset`` (1 micrometre by default): the law sees
+    ``g = g_raw^2 / (2 onset)`` below ``onset`` and ``g_raw - onset / 2`` above, so that the residual of
+    the equilibrium is continuously differentiable when a node enters contact and Newton's method does not
+    chatter between two sets of contact nodes. It lowers every pressure by ``K onset / 2h`` (0.15 MPa).
     """
+    zero = wp.float64(0.0)
+    if g_raw <= zero:
+        return wp.vec2d(zero, zero)
+    g = g_raw - wp.float64(0.5) * onset
+    dg = wp.float64(1.0)
+    if g_raw < onset:
+        g = g_raw * g_raw / (wp.float64(2.0) * onset)
+        dg = g_raw / onset
+    pp = _law_pressure(g, h, modulus, law)
+    return wp.vec2d(pp[0], pp[1] * dg)
+
+
+@wp.func
+def _law_pressure(g: wp.float64, h: wp.float64, modulus: wp.float64, law: int) -> wp.vec2d:
     zero = wp.float64(0.0)
     if g <= zero:
         return wp.vec2d(zero, zero)

@@ -24,6 +24,7 @@ from .contact_funcs import (
     FAR,
     P_FRICTION,
     P_MODULUS,
+    P_ONSET,
     P_SLIP,
     clamp_barycentric,
     femur_patch,
@@ -289,7 +290,7 @@ def contact_newton(
     if g <= wp.float64(0.0):
         return
     h = node_thickness[i]
-    pp = foundation_pressure(g, h, params[P_MODULUS], law)
+    pp = foundation_pressure(g, h, params[P_MODULUS], law, params[P_ONSET])
     p = pp[0]
     dp = pp[1]
     area = node_areas[i]

@@ -63,6 +63,43 @@ def contact(
     typer.echo(f"results in {out}")
 
 
+@app.command()
+def run(
+    config: Path | None = typer.Argument(None, help="TOML configuration; default: built-in implant, ISO 14243-1, "
+                                         "5 million cycles."),
+    out: Path = typer.Option(Path("results/run"), "--out", help="Results folder (an existing one is kept as "
+                             "<folder>.previous-<time>); the running state is checkpointed beside it."),
+    device: str | None = typer.Option(None, "--device", help="cpu or cuda:0 (default: the configuration's)."),
+    resume: bool = typer.Option(False, "--resume", help="Continue an interrupted run from its checkpoint."),
+    cycles: float | None = typer.Option(None, "--cycles", help="Override [run] cycles."),
+    quiet: bool = typer.Option(False, "--quiet", help="No progress bar."),
+) -> None:
+    """Wear and creep prediction over millions of cycles (adaptive wear steps)."""
+    import dataclasses
+
+    from .config import load_config
+    from .wear_run import run_wear
+
+    try:
+        cfg = load_config(config)
+        if cycles is not None:
+            cfg = cfg.replace(run=dataclasses.replace(cfg.run, cycles=float(cycles)))
+        typer.echo(f"wear run: {cfg.loading.kind}, {cfg.run.cycles:.3g} cycles, wear law {cfg.wear.law}, "
+                   f"{'built-in implant' if cfg.implant.kind == 'builtin' else cfg.implant.inlay_file}")
+        result = run_wear(cfg, out_dir=out, device=device, resume=resume, progress=not quiet)
+    except WarpwearError as exc:
+        _fail(exc)
+    s = result.summary()
+    typer.echo(f"  wear rate            {s['wear_rate_mm3_per_Mc']:8.3f} mm^3 per million cycles")
+    typer.echo(f"  wear volume          {s['wear_volume_mm3']:8.3f} mm^3 after {s['cycles']:.4g} cycles")
+    typer.echo(f"  mass loss            {s['mass_loss_mg']:8.3f} mg")
+    typer.echo(f"  creep volume         {s['creep_volume_mm3']:8.3f} mm^3")
+    typer.echo(f"  max wear / creep     {s['max_wear_depth_mm']:8.4f} / {s['max_creep_mm']:.4f} mm")
+    typer.echo(f"  wear steps           {s['wear_steps']:8d} ({s['steps_limited_by_creep']} limited by creep)")
+    typer.echo(f"  run time             {s['runtime_s']:8.2f} s on {s['device']}")
+    typer.echo(f"results in {out}")
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``warpwear`` script; returns normally on success (usable from Python)."""
     try:

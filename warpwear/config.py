@@ -22,12 +22,20 @@ Units: mm, N, MPa, s, deg (the unit is part of every key name that carries one):
     [solver]                  # fields of warpwear.contact.solver.SolverParams
     [output]
     pressure_map_percent = [0, 13, 25, 45, 60, 75]
+    [wear]                    # fields of warpwear.wear.laws.WearParams
+    law = "cs-cp"             # cs-cp (the paper's k(CS, CP)) | archard | contact-area
+    [creep]                   # fields of warpwear.wear.laws.CreepParams
+    recovery_fraction = 0.5
+    [run]                     # fields of warpwear.wear.simulate.RunParams
+    cycles = 5e6
+    step_depth_mm = 0.01
 """
 
 from __future__ import annotations
 
 import dataclasses
 import difflib
+import json
 import tomllib
 import types
 import typing
@@ -40,6 +48,8 @@ from .contact.model import ContactParams
 from .contact.solver import SolverParams
 from .errors import ConfigError, WarpwearError
 from .geometry.implant import ImplantParams
+from .wear.laws import CreepParams, WearParams
+from .wear.simulate import RunParams
 
 __all__ = ["Config", "ImplantConfig", "LoadingConfig", "OutputConfig", "load_config"]
 
@@ -199,6 +209,9 @@ class Config:
     contact: ContactParams = field(default_factory=ContactParams)
     solver: SolverParams = field(default_factory=SolverParams)
     output: OutputConfig = field(default_factory=OutputConfig)
+    wear: WearParams = field(default_factory=WearParams)
+    creep: CreepParams = field(default_factory=CreepParams)
+    run: RunParams = field(default_factory=RunParams)
     device: str = "cpu"
     source: str | None = None
     """Path of the TOML file it was read from, if any."""
@@ -227,6 +240,15 @@ class Config:
         except WarpwearError as exc:  # e.g. WaveformError from Restraints
             raise ConfigError(str(exc)) from exc
         return dataclasses.replace(cfg, source=source)
+
+    def fingerprint(self) -> str:
+        """Hash of everything that determines a run's result (the checkpoint is tied to it)."""
+        import hashlib
+
+        d = self.to_dict()
+        d.pop("device", None)
+        d.pop("output", None)
+        return hashlib.sha1(json.dumps(d, sort_keys=True, default=str).encode()).hexdigest()
 
     def to_dict(self) -> dict:
         """The resolved configuration (every value, defaults included), TOML-serialisable."""

@@ -89,15 +89,17 @@ def contact_fields_numpy(
     g = np.where(ok, -phi, -1e3)
     h = inlay.thickness
     K = params.confined_modulus_MPa
+    s = params.contact_onset_mm
+    ge = np.where(g <= 0, 0.0, np.where(g < s, g * g / (2 * s), g - s / 2))  # rounded contact onset
     if params.law == "linear":
-        p = np.where(g > 0, K * g / h, 0.0)
+        p = np.where(ge > 0, K * ge / h, 0.0)
     else:
-        r = np.clip(g / h, 0.0, None)
+        r = np.clip(ge / h, 0.0, None)
         cap = 0.9
         p = np.where(
-            r < cap, -K * np.log1p(-np.minimum(r, cap)), -K * np.log(1 - cap) + K / (h * (1 - cap)) * (g - cap * h)
+            r < cap, -K * np.log1p(-np.minimum(r, cap)), -K * np.log(1 - cap) + K / (h * (1 - cap)) * (ge - cap * h)
         )
-        p = np.where(g > 0, p, 0.0)
+        p = np.where(ge > 0, p, 0.0)
     A = inlay.areas
     normal_w = G @ R.T
     nin = inlay.normals
@@ -144,3 +146,57 @@ def generalized_force_numpy(
             for q, qp in zip(poses, poses_prev, strict=True)
         ]
     )
+
+
+def solve_cycle_numpy(femur: FemurSurface, inlay: InlaySurface, bc, params: ContactParams, *,
+                      increments=None, tol_force_N: float = 0.1, tol_moment_Nmm: float = 2.0,
+                      max_iterations: int = 30, first_guess: np.ndarray | None = None) -> np.ndarray:
+    """Quasi-static equilibrium of consecutive increments of a cycle, one after the other, in plain NumPy.
+
+    Newton's method with a finite-difference Jacobian on the free degrees of freedom, each increment
+    started from the previous one: the program a Python user would write without Warp. ``increments``
+    (default: all) are the consecutive increments to solve; ``first_guess`` is the converged pose of the
+    increment before the first (its free components start the first Newton solve and it is the
+    previous pose of the first increment's friction). Returns the poses (n, 6).
+    """
+    from .contact.loads import external_generalized_force, restraint_generalized_force
+    from .contact.solver import free_dofs, prescribed_poses
+    from .frame import DOF_IS_ANGLE
+
+    mesh = femur.trimesh
+    dt = 1.0 / (bc.frequency_Hz * bc.increments)
+    free = np.array(free_dofs(bc))
+    base = prescribed_poses(bc)
+    ks = np.arange(bc.increments) if increments is None else np.asarray(increments)
+    tol = np.where(DOF_IS_ANGLE[free], tol_moment_Nmm, tol_force_N)
+    applied = {d: np.asarray(bc.targets[d], float) for d in ("ap", "ml", "ie", "vv") if bc.modes[d] == "force"}
+    side = 1.0 if inlay.knee_side == "right" else -1.0
+    axial_xy = (bc.axial_force_ap_offset_mm, side * bc.axial_force_ml_offset_mm)
+
+    def R(k, q, qp):
+        Qc = contact_fields_numpy(femur, inlay, q, qp, params, dt, mesh=mesh)["generalized_force"].sum(axis=0)
+        Qe = external_generalized_force(q[None], bc.axial_force_N[k:k + 1], {d: v[k:k + 1] for d, v in applied.items()},
+                                        axial_point_xy=axial_xy, jacobian=False)[0]
+        Qr = restraint_generalized_force(q[None], bc.restraints, bc.modes, jacobian=False)[0]
+        return (Qc + Qe + Qr)[free]
+
+    out = []
+    start = base[ks[0]].copy() if first_guess is None else np.asarray(first_guess, float)
+    qp = start.copy()
+    for k in ks:
+        q = base[k].copy()
+        q[free] = (out[-1] if out else start)[free]
+        for _ in range(max_iterations):
+            r = R(k, q, qp)
+            if np.all(np.abs(r) <= tol):
+                break
+            J = np.empty((len(free), len(free)))
+            for a, j in enumerate(free):
+                h = 1e-6 if not DOF_IS_ANGLE[j] else 1e-7
+                dq = np.zeros(6)
+                dq[j] = h
+                J[:, a] = (R(k, q + dq, qp) - r) / h
+            q[free] += np.linalg.lstsq(J, -r, rcond=None)[0]
+        out.append(q.copy())
+        qp = q.copy()
+    return np.array(out)

@@ -5,6 +5,7 @@ Units: mm, N, MPa, N m (torques reported to users), deg, s.
 
 from __future__ import annotations
 
+import functools
 import time
 from dataclasses import dataclass, field
 
@@ -73,12 +74,16 @@ class ContactCycleResult:
     """The BoundaryConditions that were applied."""
     solution: CycleSolution
     fields: ContactFields
-    resultants: CondyleResultants
     inlay: object
     """The InlaySurface the fields live on."""
     runtime_s: float
     device: str
     extras: dict = field(default_factory=dict)
+
+    @functools.cached_property
+    def resultants(self) -> CondyleResultants:
+        """Per-condyle resultants (computed on first use)."""
+        return condyle_resultants(self.fields, self.inlay)
 
     @property
     def percent(self) -> np.ndarray:
@@ -138,11 +143,13 @@ class ContactCycleResult:
 
     @property
     def contact_area_mm2(self) -> np.ndarray:
-        return self.resultants.contact_area_mm2.sum(axis=1)
+        """Contact area per increment [mm^2], (K,)."""
+        return self.fields.contact_fraction @ self.inlay.areas
 
     @property
     def peak_pressure_MPa(self) -> np.ndarray:
-        return self.resultants.peak_pressure_MPa.max(axis=1)
+        """Largest nodal pressure per increment [MPa], (K,)."""
+        return self.fields.pressure_MPa.max(axis=1)
 
     def summary(self) -> dict:
         """The headline figures of the cycle (what ``summary.json`` holds)."""
@@ -186,13 +193,11 @@ def solve_contact_cycle(
     t0 = time.perf_counter()
     sol = solve_cycle(model, bc, params, initial=initial, progress=progress)
     fields = model.fields(sol.poses, sol.poses_prev)
-    res = condyle_resultants(fields, model.inlay)
     device = getattr(model, "device", "cpu")
     return ContactCycleResult(
         bc=bc,
         solution=sol,
         fields=fields,
-        resultants=res,
         inlay=model.inlay,
         runtime_s=time.perf_counter() - t0,
         device=str(device),

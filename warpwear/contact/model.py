@@ -57,6 +57,8 @@ class ContactParams:
     """Tight radius of the BVH closest-point query of the femoral ``wp.Mesh`` [mm]."""
     edge_width_mm: float = 1.5
     """Band along the edge of the articulating surface whose load counts as edge loading [mm]."""
+    contact_onset_mm: float = 1e-3
+    """Penetration over which the onset of contact is rounded (C1) for Newton's method [mm]."""
 
     def __post_init__(self):
         if self.law not in LAWS:
@@ -68,6 +70,7 @@ class ContactParams:
             "friction_transition_velocity_mm_per_s": (1e-3, 1e3),
             "search_radius_mm": (0.05, 10.0),
             "edge_width_mm": (0.0, 10.0),
+            "contact_onset_mm": (1e-9, 0.01),
         }
         for name, (lo, hi) in checks.items():
             v = getattr(self, name)
@@ -85,12 +88,13 @@ class ContactParams:
 
     def as_array(self, time_step_s: float) -> np.ndarray:
         """The differentiable parameter array of the kernels for increments of ``time_step_s``:
-        (K [MPa], mu [-], regularisation slip [mm])."""
+        (K [MPa], mu [-], regularisation slip [mm], contact onset [mm])."""
         return np.array(
             [
                 self.confined_modulus_MPa,
                 self.friction_coefficient,
                 self.friction_transition_velocity_mm_per_s * time_step_s,
+                self.contact_onset_mm,
             ]
         )
 
@@ -120,21 +124,46 @@ class ContactEvaluation:
     """BVH queries made, shape (K,) (the rest were answered by the face walk)."""
 
 
-@dataclass(frozen=True)
 class ContactFields:
-    """Per-node contact fields of K increments (N nodes), tibial frame."""
+    """Per-node contact fields of K increments (N nodes), tibial frame.
 
-    penetration_mm: np.ndarray  # (K, N), negative: gap
-    pressure_MPa: np.ndarray  # (K, N)
-    contact_fraction: np.ndarray  # (K, N) fraction of the nodal area in contact
-    normal_force_N: np.ndarray  # (K, N, 3) on the inlay
-    friction_force_N: np.ndarray  # (K, N, 3) on the inlay
-    slip_mm: np.ndarray  # (K, N, 3) sliding of the femur over the node since the previous increment
-    generalized_force: np.ndarray  # (K, N, 6) on the femur
-    face: (
-        np.ndarray
-    )  # (K, N) femoral face of the foot point (-1: none within the search radius; -(f+2): edge of f)
-    bary: np.ndarray  # (K, N, 3) barycentric coordinates of the foot point
+    Holds the device arrays the field kernels wrote and converts each to NumPy on first access (a view
+    on the CPU, one copy from a GPU); :meth:`device_array` hands the device array to later kernels (the
+    wear kernels) without a round trip through the host.
+    """
+
+    NAMES = {
+        "penetration_mm": "(K, N) [mm], negative: gap",
+        "pressure_MPa": "(K, N) [MPa]",
+        "contact_fraction": "(K, N) fraction of the nodal area in contact",
+        "normal_force_N": "(K, N, 3) [N] on the inlay",
+        "friction_force_N": "(K, N, 3) [N] on the inlay",
+        "slip_mm": "(K, N, 3) [mm] sliding of the femur over the node since the previous increment",
+        "generalized_force": "(K, N, 6) [N, N mm] on the femur",
+        "face": "(K, N) femoral face of the foot point (-1: none within the search radius; -(f+2): edge of f)",
+        "bary": "(K, N, 3) barycentric coordinates of the foot point",
+    }
+
+    def __init__(self, **arrays):
+        unknown = set(arrays) - set(self.NAMES)
+        if unknown:
+            raise TypeError(f"unknown contact fields {sorted(unknown)}")
+        self._arrays = arrays
+        self._host: dict[str, np.ndarray] = {}
+
+    def __getattr__(self, name: str) -> np.ndarray:
+        arrays = self.__dict__.get("_arrays", {})
+        if name not in arrays:
+            raise AttributeError(name)
+        host = self.__dict__["_host"]
+        if name not in host:
+            a = arrays[name]
+            host[name] = a if isinstance(a, np.ndarray) else a.numpy()
+        return host[name]
+
+    def device_array(self, name: str):
+        """The array as the kernels wrote it (a ``warp.array`` on the model's device)."""
+        return self._arrays[name]
 
 
 class ContactModel(Protocol):
@@ -257,7 +286,6 @@ class ElasticFoundation:
             return
         d, N = self.device, self.inlay.node_count
         self._K = K
-        self._fields_K = None
         self._cache = wp.full((K, N), -1, dtype=wp.int32, device=d)
         # per pair: lower bound of the clearance and the odometer reading when it was measured
         self._clearance = wp.full((K, N), -1.0e30, dtype=wp.float32, device=d)
@@ -501,17 +529,9 @@ class ElasticFoundation:
             outputs=outs,
             device=d,
         )
-        o = [a.numpy() for a in outs]
         return ContactFields(
-            penetration_mm=o[0],
-            pressure_MPa=o[1],
-            contact_fraction=o[2],
-            normal_force_N=o[3],
-            friction_force_N=o[4],
-            slip_mm=o[5],
-            generalized_force=o[6],
-            face=face.numpy().copy(),
-            bary=bary.numpy(),
+            penetration_mm=outs[0], pressure_MPa=outs[1], contact_fraction=outs[2], normal_force_N=outs[3],
+            friction_force_N=outs[4], slip_mm=outs[5], generalized_force=outs[6], face=face, bary=bary,
         )
 
     def vertical_clearance(self, poses: np.ndarray) -> np.ndarray:

@@ -271,7 +271,12 @@ def solve_cycle(
     reg = np.where(is_angle, 1.0, 1e-3)  # tiny stiffness so that a DOF out of contact is not singular
     weight = np.where(is_angle, 20.0, 1.0)  # mm per rad: compares rotations with translations
     converged_at = np.full(K, -1)
-    lam = np.ones(K)
+    # per-increment damping against chattering: a piecewise-linear residual (nodes entering and leaving
+    # contact) can make full Newton steps cycle between two active sets; an increment whose residual has
+    # not reached a new low for three iterations halves its steps until it does
+    damp = np.ones(K)
+    best = np.full(K, np.inf)
+    stalled = np.zeros(K, dtype=int)
     history = []
     prev = _shift(poses, params.periodic, first_prev)
     R, D, L, ev = residual(model, bc, poses, prev)
@@ -291,6 +296,15 @@ def solve_cycle(
             progress(it, history[-1])
         if ok.all():
             break
+        merit_now = np.sum((r / tol) ** 2, axis=1)
+        improved = merit_now < best
+        best = np.where(improved, merit_now, best)
+        stalled = np.where(improved, 0, stalled + 1)
+        # halve on a stall (no new low in three iterations), recover by doubling on every new low
+        damp = np.where(
+            stalled >= 3, np.maximum(0.5 * damp, 1.0 / 64.0), np.where(improved, np.minimum(1.0, 2.0 * damp), damp)
+        )
+        stalled = np.where(stalled >= 3, 0, stalled)
         Dff = D[:, fi][:, :, fi].copy()
         Lff = L[:, fi][:, :, fi]
         # the femur out of contact has no axial stiffness: give it a small one so the step is defined
@@ -308,7 +322,7 @@ def solve_cycle(
         newton_norm = np.linalg.norm(step * weight, axis=1)
         # damping by Deuflhard's natural monotonicity test, per increment: the simplified Newton
         # correction at the trial point (block-diagonal tangent) must be smaller than the step itself
-        lam = np.ones(K)
+        lam = damp.copy()
         for _ in range(5):
             alpha = lam * cap
             trial = poses.copy()

@@ -26,14 +26,38 @@ __all__ = ["SphereOnFlat", "flat_layer", "sphere_femur", "closed_form_force", "c
 
 
 def closed_form_force(
-    radius_mm: float, penetration_mm: float, thickness_mm: float, modulus_MPa: float, law: str = "linear"
+    radius_mm: float,
+    penetration_mm: float,
+    thickness_mm: float,
+    modulus_MPa: float,
+    law: str = "linear",
+    onset_mm: float = 0.0,
 ) -> float:
-    """Vertical force [N] of the sphere on the elastic-foundation layer (confined modulus ``K``)."""
+    """Vertical force [N] of the sphere on the elastic-foundation layer (confined modulus ``K``).
+
+    ``onset_mm`` is the model's rounded contact onset s (a penetration u acts as u^2 / 2s below s and as
+    u - s / 2 above); the force is ``2 pi c K / h`` times the integral of the law over the penetration,
+    in closed form for the linear law and by quadrature for the logarithmic one.
+    """
     R, d, h, K = radius_mm, penetration_mm, thickness_mm, modulus_MPa
     c = R - d
+    s = onset_mm
+    if s <= 0:
+        if law == "linear":
+            return float(np.pi * K * c * d * d / h)
+        return float(2 * np.pi * K * c * (d + (h - d) * np.log(1 - d / h)))
     if law == "linear":
-        return float(np.pi * K * c * d * d / h)
-    return float(2 * np.pi * K * c * (d + (h - d) * np.log(1 - d / h)))
+        lo = min(d, s)
+        integral = lo**3 / (6 * s) + (max(d - s, 0.0) * (d / 2) if d > s else 0.0)
+        return float(2 * np.pi * K * c / h * integral)
+    from scipy.integrate import quad
+
+    def law_log(u):
+        g = u * u / (2 * s) if u < s else u - s / 2
+        return -np.log(1 - g / h)
+
+    val = quad(law_log, 0.0, min(s, d))[0] + (quad(law_log, s, d)[0] if d > s else 0.0)
+    return float(2 * np.pi * K * c * val)
 
 
 def closed_form_radius(radius_mm: float, penetration_mm: float) -> float:
@@ -115,6 +139,7 @@ def evaluate(
         spacing_mm=spacing_mm,
         force_N=force,
         radius_mm=float(np.sqrt(area / np.pi)),
-        force_exact_N=closed_form_force(radius_mm, penetration_mm, thickness_mm, params.confined_modulus_MPa, law),
+        force_exact_N=closed_form_force(radius_mm, penetration_mm, thickness_mm, params.confined_modulus_MPa, law,
+                                        params.contact_onset_mm),
         radius_exact_mm=a,
     )
