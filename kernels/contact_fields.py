@@ -6,10 +6,15 @@ and barycentric coordinates, from ``contact_newton.foot_points``) are inputs and
 penetration is measured from the osculating quadric at the foot point, whose value equals the distance
 and whose derivatives carry the curvature of the femur.
 
-Units: mm, N, MPa, rad. Launch over (increments, nodes).
-"""
+Two kernels share one body (:func:`node_fields`): ``contact_fields`` reads the femoral face from the
+whole femoral mesh (the Warp path), ``contact_fields_local`` takes the corners, corner normals and shape
+operator of each node's foot face as per-node inputs (the JAX path: its adjoint then touches only
+per-node arrays, where the mesh-indexed kernel would zero and accumulate adjoints of the whole femoral
+mesh at every launch).
 
-from __future__ import annotations
+Units: mm, N, MPa, rad. Launch over (increments, nodes). The first argument has the launch's shape,
+which is how ``warp.jax_kernel`` infers the shape of the outputs.
+"""
 
 import warp as wp
 
@@ -18,7 +23,9 @@ from .contact_funcs import (
     P_MODULUS,
     P_ONSET,
     P_SLIP,
+    FemurPatch,
     femur_patch,
+    femur_patch_local,
     foundation_pressure,
     pose_rotation,
     quadric_distance,
@@ -26,27 +33,13 @@ from .contact_funcs import (
     vec6d,
 )
 
-__all__ = ["contact_fields"]
+__all__ = ["contact_fields", "contact_fields_local"]
 
 
-@wp.kernel
-def contact_fields(
-    fverts: wp.array(dtype=wp.vec3d),
-    fnormals: wp.array(dtype=wp.vec3d),
-    ffaces: wp.array(dtype=wp.vec3i),
-    fcurv: wp.array(dtype=wp.mat33d),
-    nodes: wp.array(dtype=wp.vec3d),
-    node_normals: wp.array(dtype=wp.vec3d),
-    node_areas: wp.array(dtype=wp.float64),
-    node_thickness: wp.array(dtype=wp.float64),
-    poses: wp.array(dtype=vec6d),
-    poses_prev: wp.array(dtype=vec6d),
-    face: wp.array2d(dtype=wp.int32),
-    bary: wp.array2d(dtype=wp.vec3d),
-    # parameters
-    params: wp.array(dtype=wp.float64),
-    law: int,
-    # outputs
+@wp.func
+def write_empty(
+    k: int,
+    i: int,
     penetration: wp.array2d(dtype=wp.float64),
     pressure: wp.array2d(dtype=wp.float64),
     contact_fraction: wp.array2d(dtype=wp.float64),
@@ -55,27 +48,41 @@ def contact_fields(
     slip: wp.array2d(dtype=wp.vec3d),
     generalized_force: wp.array2d(dtype=vec6d),
 ):
-    """Per (increment, node): penetration g [mm] (negative: gap), pressure [MPa], fraction of the nodal
-    area in contact [-], normal and friction force on the inlay [N] (tibial frame), sliding of the femur
-    over the node since the previous increment [mm] (tangential) and the node's generalised force on the
-    femur [N, N mm] conjugate to the pose."""
-    k, i = wp.tid()
-    f = face[k, i]
+    """Outputs of a node with no femoral face in reach."""
+    penetration[k, i] = wp.float64(-1.0e3)
+    pressure[k, i] = wp.float64(0.0)
+    contact_fraction[k, i] = wp.float64(0.0)
+    normal_force[k, i] = wp.vec3d()
+    friction_force[k, i] = wp.vec3d()
+    slip[k, i] = wp.vec3d()
+    generalized_force[k, i] = vec6d()
+
+
+@wp.func
+def node_fields(
+    k: int,
+    i: int,
+    patch: FemurPatch,
+    edge: bool,
+    poses: wp.array(dtype=vec6d),
+    poses_prev: wp.array(dtype=vec6d),
+    nodes: wp.array(dtype=wp.vec3d),
+    node_normals: wp.array(dtype=wp.vec3d),
+    node_areas: wp.array(dtype=wp.float64),
+    node_thickness: wp.array(dtype=wp.float64),
+    params: wp.array(dtype=wp.float64),
+    law: int,
+    penetration: wp.array2d(dtype=wp.float64),
+    pressure: wp.array2d(dtype=wp.float64),
+    contact_fraction: wp.array2d(dtype=wp.float64),
+    normal_force: wp.array2d(dtype=wp.vec3d),
+    friction_force: wp.array2d(dtype=wp.vec3d),
+    slip: wp.array2d(dtype=wp.vec3d),
+    generalized_force: wp.array2d(dtype=vec6d),
+):
+    """The fields of node ``i`` at increment ``k`` against the femoral ``patch`` (``edge``: the closest
+    feature is an edge or a vertex, the node is outside the femur); see :func:`contact_fields`."""
     zero = wp.float64(0.0)
-    edge = int(0)
-    if f <= -2:
-        # the closest feature is an edge or a vertex of face -(f + 2): the node is outside the femur
-        f = -f - 2
-        edge = 1
-    if f < 0:
-        penetration[k, i] = wp.float64(-1.0e3)
-        pressure[k, i] = zero
-        contact_fraction[k, i] = zero
-        normal_force[k, i] = wp.vec3d()
-        friction_force[k, i] = wp.vec3d()
-        slip[k, i] = wp.vec3d()
-        generalized_force[k, i] = vec6d()
-        return
     q = poses[k]
     qp = poses_prev[k]
     R = pose_rotation(q[3], q[4], q[5])
@@ -84,11 +91,10 @@ def contact_fields(
     tp = wp.vec3d(qp[0], qp[1], qp[2])
     x = nodes[i]
     y = wp.transpose(R) * (x - t)
-    patch = femur_patch(f, bary[k, i], fverts, fnormals, ffaces, fcurv)
     d = y - patch.point
     g = -quadric_distance(y, patch.point, patch.normal, patch.shape)
     G = patch.normal + patch.shape * d
-    if edge == 1:
+    if edge:
         g = -wp.length(d)
     h = node_thickness[i]
     pp = foundation_pressure(g, h, params[P_MODULUS], law, params[P_ONSET])
@@ -98,7 +104,8 @@ def contact_fields(
     normal_w = R * G  # outward normal of the femur at the contact, tibial frame
     # fraction of the nodal cell in contact: the penetration changes across the cell at the rate of its
     # tangential gradient; a square cell of side sqrt(A) is cut by the straight contact edge
-    grad_t = wp.length(tangential(normal_w, n_in))
+    tg = tangential(normal_w, n_in)
+    grad_t = wp.sqrt(wp.dot(tg, tg) + wp.float64(1.0e-300))  # safe at 0: the adjoint of |v| is v / |v|
     cell = wp.sqrt(area)
     frac = wp.float64(0.0)
     if grad_t * cell > wp.float64(1.0e-12):
@@ -107,6 +114,16 @@ def contact_fields(
         frac = wp.float64(1.0)
     # sliding of the femoral material point now at x since the previous increment
     u = tangential(x - (tp + Rp * y), n_in)
+    if p <= zero and frac <= zero:
+        # clear of the femur: no load (an early exit, which also keeps the adjoint of these nodes cheap)
+        penetration[k, i] = g
+        pressure[k, i] = zero
+        contact_fraction[k, i] = zero
+        normal_force[k, i] = wp.vec3d()
+        friction_force[k, i] = wp.vec3d()
+        slip[k, i] = u
+        generalized_force[k, i] = vec6d()
+        return
     eps = params[P_SLIP]
     m = wp.sqrt(wp.dot(u, u) + eps * eps)
     fn_on_femur = -(area * p) * normal_w
@@ -133,3 +150,125 @@ def contact_fields(
     friction_force[k, i] = -ff_on_femur
     slip[k, i] = u
     generalized_force[k, i] = gen
+
+
+@wp.kernel
+def contact_fields(
+    face: wp.array2d(dtype=wp.int32),
+    bary: wp.array2d(dtype=wp.vec3d),
+    poses: wp.array(dtype=vec6d),
+    poses_prev: wp.array(dtype=vec6d),
+    fverts: wp.array(dtype=wp.vec3d),
+    fnormals: wp.array(dtype=wp.vec3d),
+    ffaces: wp.array(dtype=wp.vec3i),
+    fcurv: wp.array(dtype=wp.mat33d),
+    nodes: wp.array(dtype=wp.vec3d),
+    node_normals: wp.array(dtype=wp.vec3d),
+    node_areas: wp.array(dtype=wp.float64),
+    node_thickness: wp.array(dtype=wp.float64),
+    # parameters
+    params: wp.array(dtype=wp.float64),
+    law: int,
+    # outputs
+    penetration: wp.array2d(dtype=wp.float64),
+    pressure: wp.array2d(dtype=wp.float64),
+    contact_fraction: wp.array2d(dtype=wp.float64),
+    normal_force: wp.array2d(dtype=wp.vec3d),
+    friction_force: wp.array2d(dtype=wp.vec3d),
+    slip: wp.array2d(dtype=wp.vec3d),
+    generalized_force: wp.array2d(dtype=vec6d),
+):
+    """Per (increment, node): penetration g [mm] (negative: gap), pressure [MPa], fraction of the nodal
+    area in contact [-], normal and friction force on the inlay [N] (tibial frame), sliding of the femur
+    over the node since the previous increment [mm] (tangential) and the node's generalised force on the
+    femur [N, N mm] conjugate to the pose. ``face`` -1: no face in reach; ``-(f + 2)``: the closest
+    feature of face f is an edge or a vertex."""
+    k, i = wp.tid()
+    f = face[k, i]
+    if f == -1:
+        write_empty(
+            k, i, penetration, pressure, contact_fraction, normal_force, friction_force, slip, generalized_force
+        )
+        return
+    edge = f <= -2
+    if edge:
+        f = -f - 2
+    patch = femur_patch(f, bary[k, i], fverts, fnormals, ffaces, fcurv)
+    node_fields(
+        k,
+        i,
+        patch,
+        edge,
+        poses,
+        poses_prev,
+        nodes,
+        node_normals,
+        node_areas,
+        node_thickness,
+        params,
+        law,
+        penetration,
+        pressure,
+        contact_fraction,
+        normal_force,
+        friction_force,
+        slip,
+        generalized_force,
+    )
+
+
+@wp.kernel
+def contact_fields_local(
+    face: wp.array2d(dtype=wp.int32),
+    bary: wp.array2d(dtype=wp.vec3d),
+    corners: wp.array2d(dtype=wp.mat33d),
+    corner_normals: wp.array2d(dtype=wp.mat33d),
+    shape: wp.array2d(dtype=wp.mat33d),
+    poses: wp.array(dtype=vec6d),
+    poses_prev: wp.array(dtype=vec6d),
+    nodes: wp.array(dtype=wp.vec3d),
+    node_normals: wp.array(dtype=wp.vec3d),
+    node_areas: wp.array(dtype=wp.float64),
+    node_thickness: wp.array(dtype=wp.float64),
+    # parameters
+    params: wp.array(dtype=wp.float64),
+    law: int,
+    # outputs
+    penetration: wp.array2d(dtype=wp.float64),
+    pressure: wp.array2d(dtype=wp.float64),
+    contact_fraction: wp.array2d(dtype=wp.float64),
+    normal_force: wp.array2d(dtype=wp.vec3d),
+    friction_force: wp.array2d(dtype=wp.vec3d),
+    slip: wp.array2d(dtype=wp.vec3d),
+    generalized_force: wp.array2d(dtype=vec6d),
+):
+    """:func:`contact_fields` with the foot face of every (increment, node) given by its corners, corner
+    normals (rows) and shape operator [1/mm] instead of an index into the femoral mesh."""
+    k, i = wp.tid()
+    if face[k, i] == -1:
+        write_empty(
+            k, i, penetration, pressure, contact_fraction, normal_force, friction_force, slip, generalized_force
+        )
+        return
+    patch = femur_patch_local(bary[k, i], corners[k, i], corner_normals[k, i], shape[k, i])
+    node_fields(
+        k,
+        i,
+        patch,
+        face[k, i] <= -2,
+        poses,
+        poses_prev,
+        nodes,
+        node_normals,
+        node_areas,
+        node_thickness,
+        params,
+        law,
+        penetration,
+        pressure,
+        contact_fraction,
+        normal_force,
+        friction_force,
+        slip,
+        generalized_force,
+    )

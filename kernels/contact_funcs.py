@@ -47,8 +47,9 @@ CONTACT_PARAM_COUNT = 4
 
 
 @wp.func
-def foundation_pressure(g_raw: wp.float64, h: wp.float64, modulus: wp.float64, law: int, onset: wp.float64
-                        ) -> wp.vec2d:
+def foundation_pressure(
+    g_raw: wp.float64, h: wp.float64, modulus: wp.float64, law: int, onset: wp.float64
+) -> wp.vec2d:
     """Pressure [MPa] and its derivative [MPa/mm] of the elastic foundation at penetration ``g_raw`` [mm].
 
     ``law`` 0: linear, ``p = K g / h``. ``law`` 1: Blankevoort (1991) logarithmic law
@@ -139,21 +140,36 @@ def femur_patch(
     faces: wp.array(dtype=wp.vec3i),
     curvature: wp.array(dtype=wp.mat33d),
 ) -> FemurPatch:
-    """Foot point, smooth normal and shape operator at barycentric ``bary`` of ``face``.
+    """Foot point, smooth normal and shape operator at barycentric ``bary`` of ``face`` of the femoral mesh
+    (see :func:`femur_patch_local`)."""
+    tri = faces[face]
+    # corner normals are stored face by face (3 per face), split across creases
+    return femur_patch_local(
+        bary,
+        wp.matrix_from_rows(verts[tri[0]], verts[tri[1]], verts[tri[2]]),
+        wp.matrix_from_rows(cnormals[3 * face + 0], cnormals[3 * face + 1], cnormals[3 * face + 2]),
+        curvature[face],
+    )
+
+
+@wp.func
+def femur_patch_local(
+    bary: wp.vec3d, corners: wp.mat33d, corner_normals: wp.mat33d, shape: wp.mat33d
+) -> FemurPatch:
+    """Foot point, smooth normal and shape operator at barycentric ``bary`` of one femoral face given by
+    its corner positions and corner normals (rows) and its shape operator.
 
     The foot point is the Phong tessellation (Boubekeur & Alexa 2008) of the flat point with shape
     factor 1/2: the flat point moved half-way to the blend of its projections onto the three vertex
     tangent planes. That removes the faceting error (the flat face lies inside a convex surface by up to
     ``l^2 / 8R``) to second order.
     """
-    tri = faces[face]
-    p0 = verts[tri[0]]
-    p1 = verts[tri[1]]
-    p2 = verts[tri[2]]
-    # corner normals, stored face by face (3 per face), split across creases
-    n0 = cnormals[3 * face + 0]
-    n1 = cnormals[3 * face + 1]
-    n2 = cnormals[3 * face + 2]
+    p0 = corners[0]
+    p1 = corners[1]
+    p2 = corners[2]
+    n0 = corner_normals[0]
+    n1 = corner_normals[1]
+    n2 = corner_normals[2]
     flat = bary[0] * p0 + bary[1] * p1 + bary[2] * p2
     # Phong displacement: the blend of the projections of the flat point onto the vertex tangent planes
     # minus the flat point; half of it reproduces a quadric surface to second order (a sphere or torus
@@ -167,7 +183,7 @@ def femur_patch(
     patch = FemurPatch()
     patch.point = c
     patch.normal = wp.normalize(bary[0] * n0 + bary[1] * n1 + bary[2] * n2)
-    patch.shape = curvature[face]
+    patch.shape = shape
     return patch
 
 

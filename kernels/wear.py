@@ -7,11 +7,17 @@ of the cycle; all write separate output arrays and take their model parameters a
 Units: mm, MPa, s (creep time in minutes inside the creep law, as the law is written).
 """
 
-from __future__ import annotations
-
 import warp as wp
 
-__all__ = ["cross_shear", "wear_per_cycle", "creep_increment", "LAW_CS_CP", "LAW_ARCHARD", "LAW_CONTACT_AREA"]
+__all__ = [
+    "cross_shear",
+    "wear_per_cycle",
+    "wear_density",
+    "creep_increment",
+    "LAW_CS_CP",
+    "LAW_ARCHARD",
+    "LAW_CONTACT_AREA",
+]
 
 LAW_CS_CP = wp.constant(0)
 LAW_ARCHARD = wp.constant(1)
@@ -43,8 +49,15 @@ def interval_weight(pressure: wp.array2d(dtype=wp.float64), k: int, i: int, K: i
 
 
 @wp.func
-def work_sum(slip: wp.array2d(dtype=wp.vec3d), pressure: wp.array2d(dtype=wp.float64), i: int, K: int,
-             t1: wp.vec3d, t2: wp.vec3d, e: wp.vec2d) -> wp.float64:
+def work_sum(
+    slip: wp.array2d(dtype=wp.vec3d),
+    pressure: wp.array2d(dtype=wp.float64),
+    i: int,
+    K: int,
+    t1: wp.vec3d,
+    t2: wp.vec3d,
+    e: wp.vec2d,
+) -> wp.float64:
     """Sum over the cycle of |w_k . e| with w_k the frictional-work vector of increment k (in (t1, t2))."""
     s = wp.float64(0.0)
     for k in range(K):
@@ -142,21 +155,33 @@ def cross_shear(
 
 
 @wp.func
-def wear_factor_times_pressure(cs: wp.float64, p: wp.float64, params: wp.array(dtype=wp.float64), law: int
-                               ) -> wp.float64:
+def wear_factor_times_pressure(
+    cs: wp.float64, p: wp.float64, params: wp.array(dtype=wp.float64), law: int
+) -> wp.float64:
     """``k(CS, p) * p`` [mm/m] (wear depth per metre of sliding) of the pressure-driven laws.
 
-    ``law`` 0, the paper's k(CS, CP): ``params = (scale, c0, c1, c2, exponent)``,
-    ``k p = scale (c0 + c1 (1 - exp(-c2 CS))) p^(1 + exponent)`` with ``1 + exponent = 0.351 > 0``
-    (computed in this form, there is no singularity at p = 0). ``law`` 1, Archard: ``params[0] = k``.
+    ``law`` 0, the paper's k(CS, CP): ``params = (scale, c0, c1, c2, exponent, p_s)``,
+    ``k p = scale (c0 + c1 (1 - exp(-c2 CS))) f(p)`` with ``f(p) = p^a``, ``a = 1 + exponent = 0.351``
+    (computed in this form, there is no singularity at p = 0). ``p^a`` has an infinite slope at p = 0,
+    which makes the wear of a node that is just entering contact infinitely sensitive to its pressure;
+    below ``p_s`` (default 1 MPa, ``WearParams.cs_cp_pressure_floor_MPa``) the wear factor is held at its
+    value at ``p_s``: ``f = p_s^(a - 1) p`` (continuous at ``p_s``, linear to 0). ``law`` 1, Archard:
+    ``params[0] = k``.
     """
     zero = wp.float64(0.0)
     if p <= zero:
         return zero
     if law == LAW_ARCHARD:
         return params[0] * p
-    return params[0] * (params[1] + params[2] * (wp.float64(1.0) - wp.exp(-params[3] * cs))) * wp.pow(
-        p, wp.float64(1.0) + params[4])
+    a = wp.float64(1.0) + params[4]
+    ps = params[5]
+    f = wp.float64(0.0)
+    if p >= ps:
+        f = wp.pow(p, a)
+    else:
+        # the wear factor held at its value at p_s: k p = k(p_s) p
+        f = wp.pow(ps, a - wp.float64(1.0)) * p
+    return params[0] * (params[1] + params[2] * (wp.float64(1.0) - wp.exp(-params[3] * cs))) * f
 
 
 @wp.kernel
@@ -199,8 +224,10 @@ def wear_per_cycle(
             d += coeff * f * u
             s += f * u
         else:
-            kp = wp.float64(0.5) * (wear_factor_times_pressure(c, pressure[k, i], params, law)
-                                    + wear_factor_times_pressure(c, pressure[km, i], params, law))
+            kp = wp.float64(0.5) * (
+                wear_factor_times_pressure(c, pressure[k, i], params, law)
+                + wear_factor_times_pressure(c, pressure[km, i], params, law)
+            )
             d += kp * u * wp.float64(1.0e-3)
             if pressure[k, i] + pressure[km, i] > wp.float64(0.0):
                 s += u
@@ -243,3 +270,37 @@ def creep_increment(
     sigma = params[4] * mean_pressure[i]
     de = creep_strain(times_min[1], params) - creep_strain(times_min[0], params)
     increment[i] = de * sigma / params[2] * params[3] * thickness[i]
+
+
+@wp.kernel
+def wear_density(
+    pressure: wp.array2d(dtype=wp.float64),
+    pressure_prev: wp.array2d(dtype=wp.float64),
+    fraction: wp.array2d(dtype=wp.float64),
+    fraction_prev: wp.array2d(dtype=wp.float64),
+    slip: wp.array2d(dtype=wp.vec3d),
+    cs: wp.array(dtype=wp.float64),
+    # parameters
+    params: wp.array(dtype=wp.float64),
+    law: int,
+    # outputs
+    depth: wp.array2d(dtype=wp.float64),
+):
+    """Wear depth [mm] of every (increment, node) pair: the summand of ``wear_per_cycle``.
+
+    ``pressure_prev`` / ``fraction_prev`` hold the previous increment's values (the cycle rolled by one),
+    so that the kernel has no loop and Warp differentiates it (called from JAX, which sums over the
+    increments). Same laws and trapezoid rule as ``wear_per_cycle``.
+    """
+    k, i = wp.tid()
+    u = wp.length(slip[k, i])
+    c = cs[i]
+    if law == LAW_CONTACT_AREA:
+        coeff = params[0] + params[1] * (wp.float64(1.0) - wp.exp(-params[2] * c))
+        depth[k, i] = coeff * wp.float64(0.5) * (fraction[k, i] + fraction_prev[k, i]) * u
+    else:
+        kp = wp.float64(0.5) * (
+            wear_factor_times_pressure(c, pressure[k, i], params, law)
+            + wear_factor_times_pressure(c, pressure_prev[k, i], params, law)
+        )
+        depth[k, i] = kp * u * wp.float64(1.0e-3)

@@ -29,15 +29,19 @@ def main(argv: list[str] | None = None) -> dict:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--device", default="cpu")
     ap.add_argument("--cycles", type=float, default=5e6)
-    ap.add_argument("--numpy-increments", type=int, default=4, help="consecutive increments of the NumPy cycle to time")
+    ap.add_argument(
+        "--numpy-increments", type=int, default=4, help="consecutive increments of the NumPy cycle to time"
+    )
     ap.add_argument("--smoke", action="store_true", help="coarse mesh, 40 increments, 0.5 million cycles")
     args = ap.parse_args(argv)
     cfg = Config.default().replace(device=args.device)
     cfg = cfg.replace(run=dataclasses.replace(cfg.run, cycles=args.cycles))
     if args.smoke:
-        cfg = cfg.replace(implant=dataclasses.replace(cfg.implant, inlay_resolution_mm=1.8, femur_resolution_mm=1.0),
-                          loading=dataclasses.replace(cfg.loading, increments=40),
-                          run=dataclasses.replace(cfg.run, cycles=min(args.cycles, 5e5)))
+        cfg = cfg.replace(
+            implant=dataclasses.replace(cfg.implant, inlay_resolution_mm=1.8, femur_resolution_mm=1.0),
+            loading=dataclasses.replace(cfg.loading, increments=40),
+            run=dataclasses.replace(cfg.run, cycles=min(args.cycles, 5e5)),
+        )
     # compile and warm the kernels on a short run first: the timed run is the steady state
     run_wear(cfg.replace(run=dataclasses.replace(cfg.run, cycles=2e4)))
     t0 = time.perf_counter()
@@ -55,27 +59,45 @@ def main(argv: list[str] | None = None) -> dict:
     k0 = int(np.argmax(bc.axial_force_N))  # consecutive increments around the peak load
     ks = (np.arange(k0, k0 + n_np) % bc.increments).astype(int)
     t1 = time.perf_counter()
-    np_poses = solve_cycle_numpy(implant.femur, implant.inlay, bc, cfg.contact, increments=ks,
-                                 first_guess=cyc.solution.poses[(k0 - 1) % bc.increments])
+    np_poses = solve_cycle_numpy(
+        implant.femur,
+        implant.inlay,
+        bc,
+        cfg.contact,
+        increments=ks,
+        first_guess=cyc.solution.poses[(k0 - 1) % bc.increments],
+    )
     numpy_per_increment = (time.perf_counter() - t1) / n_np
     numpy_cycle = numpy_per_increment * bc.increments
     out = {
-        "device": result.device, "nodes": implant.inlay.node_count, "increments": bc.increments,
-        "cycles": s["cycles"], "wear_steps": s["wear_steps"], "cycles_solved": s["wear_steps"],
-        "run_time_s": total, "wear_rate_mm3_per_Mc": s["wear_rate_mm3_per_Mc"],
+        "device": result.device,
+        "nodes": implant.inlay.node_count,
+        "increments": bc.increments,
+        "cycles": s["cycles"],
+        "wear_steps": s["wear_steps"],
+        "cycles_solved": s["wear_steps"],
+        "run_time_s": total,
+        "wear_rate_mm3_per_Mc": s["wear_rate_mm3_per_Mc"],
         "warp_cycle_cold_s": warp_cycle_cold,
         "warp_cycle_per_wear_step_s": float(np.mean([h.seconds for h in result.state.history])),
-        "numpy_cycle_s_estimated": numpy_cycle, "numpy_increments_timed": n_np,
+        "numpy_cycle_s_estimated": numpy_cycle,
+        "numpy_increments_timed": n_np,
         "numpy_over_warp_cycle": numpy_cycle / warp_cycle_cold,
         "numpy_vs_warp_pose_difference_mm": float(np.abs(np_poses[:, :3] - cyc.solution.poses[ks, :3]).max()),
     }
     print(f"wear benchmark on {out['device']}: {out['nodes']} nodes, {out['increments']} increments per cycle")
-    print(f"  {s['cycles']:.3g} cycles in {out['wear_steps']} wear steps ({out['cycles_solved']} cycles solved): "
-          f"{total:.2f} s, wear rate {s['wear_rate_mm3_per_Mc']:.3f} mm^3/Mc")
-    print(f"  one wear step (contact cycle + wear + creep): {out['warp_cycle_per_wear_step_s'] * 1e3:.0f} ms on average")
-    print(f"  one contact cycle from a cold start: warpwear {warp_cycle_cold:.3f} s, NumPy/trimesh "
-          f"{numpy_cycle:.1f} s (timed on {n_np} increments) -> {out['numpy_over_warp_cycle']:.0f}x; the two solutions "
-          f"differ by {out['numpy_vs_warp_pose_difference_mm']:.1e} mm")
+    print(
+        f"  {s['cycles']:.3g} cycles in {out['wear_steps']} wear steps ({out['cycles_solved']} cycles solved): "
+        f"{total:.2f} s, wear rate {s['wear_rate_mm3_per_Mc']:.3f} mm^3/Mc"
+    )
+    print(
+        f"  one wear step (contact cycle + wear + creep): {out['warp_cycle_per_wear_step_s'] * 1e3:.0f} ms on average"
+    )
+    print(
+        f"  one contact cycle from a cold start: warpwear {warp_cycle_cold:.3f} s, NumPy/trimesh "
+        f"{numpy_cycle:.1f} s (timed on {n_np} increments) -> {out['numpy_over_warp_cycle']:.0f}x; the two solutions "
+        f"differ by {out['numpy_vs_warp_pose_difference_mm']:.1e} mm"
+    )
     print(json.dumps(out))
     return out
 

@@ -29,8 +29,11 @@ PAPER = {
     "iso14243-3": {"bench": None, "model_nominal": None, "model_measured_kinematics": None},
     "level-walking": {"bench": (3.5, 4.9), "model_nominal": 4.3, "model_measured_kinematics": 3.5},
 }
-LABELS = {"iso14243-1": "ISO 14243-1 force control", "iso14243-3": "ISO 14243-3 displacement control",
-          "level-walking": "level walking (Stan ranges), displacement control"}
+LABELS = {
+    "iso14243-1": "ISO 14243-1 force control",
+    "iso14243-3": "ISO 14243-3 displacement control",
+    "level-walking": "level walking (Stan ranges), displacement control",
+}
 
 
 def main(argv: list[str] | None = None) -> dict:
@@ -41,34 +44,52 @@ def main(argv: list[str] | None = None) -> dict:
     args = ap.parse_args(argv)
     rows = {}
     for kind in PAPER:
-        cfg = Config.default().replace(loading=LoadingConfig(kind=kind, increments=40 if args.smoke else 200),
-                                       device=args.device)
+        cfg = Config.default().replace(
+            loading=LoadingConfig(kind=kind, increments=40 if args.smoke else 200), device=args.device
+        )
         if args.smoke:
-            cfg = cfg.replace(implant=dataclasses.replace(cfg.implant, inlay_resolution_mm=1.8, femur_resolution_mm=1.0),
-                              run=dataclasses.replace(cfg.run, cycles=5e5))
+            cfg = cfg.replace(
+                implant=dataclasses.replace(cfg.implant, inlay_resolution_mm=1.8, femur_resolution_mm=1.0),
+                run=dataclasses.replace(cfg.run, cycles=5e5),
+            )
         t0 = time.perf_counter()
         out = Path(args.out) / kind if args.out else None
         result = run_wear(cfg, out_dir=out)
         rows[kind] = {"summary": result.summary(), "result": result, "seconds": time.perf_counter() - t0}
     print("wear rate [mm^3 per million cycles] on the built-in implant (not the paper's Innex implant)")
-    print(f"{'boundary conditions':52} {'warpwear':>9} {'paper bench':>12} {'paper model':>12} "
-          f"{'creep mm3':>9} {'max dev mm':>10} {'steps':>5} {'s':>6}")
+    print(
+        f"{'boundary conditions':52} {'warpwear':>9} {'paper bench':>12} {'paper model':>12} "
+        f"{'creep mm3':>9} {'max dev mm':>10} {'steps':>5} {'s':>6}"
+    )
     for kind, r in rows.items():
         s, p = r["summary"], PAPER[kind]
         bench = f"{p['bench'][0]}-{p['bench'][1]}" if p["bench"] else "-"
         model = f"{p['model_nominal']}" if p["model_nominal"] else "-"
-        print(f"{LABELS[kind]:52} {s['wear_rate_mm3_per_Mc']:9.2f} {bench:>12} {model:>12} "
-              f"{s['creep_volume_mm3']:9.2f} {s['max_deviation_mm']:10.3f} {s['wear_steps']:5d} {r['seconds']:6.1f}")
-    ratio = rows["level-walking"]["summary"]["wear_rate_mm3_per_Mc"] / rows["iso14243-1"]["summary"]["wear_rate_mm3_per_Mc"]
-    print(f"walking / ISO 14243-1 wear-rate ratio: {ratio:.2f} (paper, bench: {4.2 / 1.6:.1f}; models: {4.3 / 4.8:.2f})")
+        print(
+            f"{LABELS[kind]:52} {s['wear_rate_mm3_per_Mc']:9.2f} {bench:>12} {model:>12} "
+            f"{s['creep_volume_mm3']:9.2f} {s['max_deviation_mm']:10.3f} {s['wear_steps']:5d} {r['seconds']:6.1f}"
+        )
+    ratio = (
+        rows["level-walking"]["summary"]["wear_rate_mm3_per_Mc"]
+        / rows["iso14243-1"]["summary"]["wear_rate_mm3_per_Mc"]
+    )
+    print(
+        f"walking / ISO 14243-1 wear-rate ratio: {ratio:.2f} (paper, bench: {4.2 / 1.6:.1f}; models: {4.3 / 4.8:.2f})"
+    )
     if args.out:
         from warpwear.io import figure_surface_maps, save_figure
 
         first = rows["iso14243-1"]["result"]
         base = first.base_inlay
         fields = [r["result"].state.wear_mm + r["result"].state.creep_mm for r in rows.values()]
-        fig = figure_surface_maps(base.points[:, :2], base.triangles, fields, [LABELS[k] for k in rows],
-                                  label="wear + creep after the run [mm]", side=base.knee_side)
+        fig = figure_surface_maps(
+            base.points[:, :2],
+            base.triangles,
+            fields,
+            [LABELS[k] for k in rows],
+            label="wear + creep after the run [mm]",
+            side=base.knee_side,
+        )
         save_figure(fig, Path(args.out) / "maps_side_by_side.png")
     return {k: v["summary"] for k, v in rows.items()} | {"walking_over_iso": ratio}
 

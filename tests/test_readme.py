@@ -26,3 +26,15 @@ def test_ci_runs_the_readme_test_command():
     readme_cmd = test.split("&& ", 2)[-1]
     ci = (ROOT / ".ci" / "run").read_text().strip().splitlines()[-1]
     assert ci == readme_cmd
+
+
+def test_every_subpackage_is_installed():
+    """pyproject's explicit package list names every folder of warpwear/ with an __init__.py (a missing
+    one installs without it and fails on a clean machine only)."""
+    import tomllib
+
+    root = Path(__file__).resolve().parents[1]
+    listed = set(tomllib.loads((root / "pyproject.toml").read_text())["tool"]["setuptools"]["packages"])
+    found = {".".join(p.parent.relative_to(root).parts) for p in (root / "warpwear").rglob("__init__.py")}
+    assert found <= listed, sorted(found - listed)
+    assert "warpwear.kernels" in listed

@@ -83,15 +83,18 @@ def test_cross_shear_ignores_the_scale_of_the_work():
 @pytest.mark.parametrize("cs", [0.0, 0.005, 0.02, 0.1, 0.3])
 @pytest.mark.parametrize("p", [0.5, 5.0, 25.0])
 def test_cs_cp_law_at_tabulated_points(cs, p):
-    """k(CS, CP) CP equals 1e-6 (0.0202 + 0.888 (1 - exp(-50.9 CS))) CP^0.351 (the paper's law)."""
-    expected = 1e-6 * (0.0202 + 0.888 * (1 - np.exp(-50.9 * cs))) * p ** 0.351
+    """k(CS, CP) CP equals 1e-6 (0.0202 + 0.888 (1 - exp(-50.9 CS))) CP^0.351 (the paper's law) at and
+    above the pressure floor p_s = 1 MPa; below it the wear factor is held at k(CS, p_s): k CP = k(p_s) CP."""
+    ps = 1.0
+    expected = 1e-6 * (0.0202 + 0.888 * (1 - np.exp(-50.9 * cs))) * (p**0.351 if p >= ps else ps**-0.649 * p)
     assert float(kp_cs_cp(cs, p)) == pytest.approx(expected, rel=1e-14)
     # and the kernel applies it: a reciprocating line has CS 0, so test the kernel at cs = 0 only there
     if cs == 0.0:
         slip = _path("line")
         cw = _run(slip, p)
-        assert cw.depth_per_cycle_mm[0] == pytest.approx(expected * np.linalg.norm(slip, axis=1).sum() * 1e-3,
-                                                         rel=1e-12)
+        assert cw.depth_per_cycle_mm[0] == pytest.approx(
+            expected * np.linalg.norm(slip, axis=1).sum() * 1e-3, rel=1e-12
+        )
 
 
 def test_archard_and_contact_area_laws():

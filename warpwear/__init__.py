@@ -6,7 +6,17 @@ Units everywhere at the public interface: mm, N, MPa, s, deg (torques in N m).
 >>> result = run_contact(Config.default())          # doctest: +SKIP
 """
 
-from .config import Config, load_config
+import os as _os
+
+# From a source checkout (`python -m pytest` in the repository puts the checkout ahead of the installed
+# package) the kernels live in the top-level kernels/ folder rather than in warpwear/kernels: let the
+# package find them there. An installed warpwear has warpwear/kernels and does not need this.
+if not _os.path.isdir(_os.path.join(_os.path.dirname(__file__), "kernels")):
+    _root = _os.path.dirname(_os.path.dirname(_os.path.abspath(__file__)))
+    if _os.path.isfile(_os.path.join(_root, "kernels", "__init__.py")):
+        __path__.append(_root)  # noqa: F821 (the package's own __path__)
+
+from .config import Config, load_config  # noqa: E402
 from .contact.model import ContactParams, ElasticFoundation
 from .contact.solver import SolverParams
 from .contact_run import run_contact

@@ -65,10 +65,15 @@ def contact(
 
 @app.command()
 def run(
-    config: Path | None = typer.Argument(None, help="TOML configuration; default: built-in implant, ISO 14243-1, "
-                                         "5 million cycles."),
-    out: Path = typer.Option(Path("results/run"), "--out", help="Results folder (an existing one is kept as "
-                             "<folder>.previous-<time>); the running state is checkpointed beside it."),
+    config: Path | None = typer.Argument(
+        None, help="TOML configuration; default: built-in implant, ISO 14243-1, 5 million cycles."
+    ),
+    out: Path = typer.Option(
+        Path("results/run"),
+        "--out",
+        help="Results folder (an existing one is kept as "
+        "<folder>.previous-<time>); the running state is checkpointed beside it.",
+    ),
     device: str | None = typer.Option(None, "--device", help="cpu or cuda:0 (default: the configuration's)."),
     resume: bool = typer.Option(False, "--resume", help="Continue an interrupted run from its checkpoint."),
     cycles: float | None = typer.Option(None, "--cycles", help="Override [run] cycles."),
@@ -84,8 +89,10 @@ def run(
         cfg = load_config(config)
         if cycles is not None:
             cfg = cfg.replace(run=dataclasses.replace(cfg.run, cycles=float(cycles)))
-        typer.echo(f"wear run: {cfg.loading.kind}, {cfg.run.cycles:.3g} cycles, wear law {cfg.wear.law}, "
-                   f"{'built-in implant' if cfg.implant.kind == 'builtin' else cfg.implant.inlay_file}")
+        typer.echo(
+            f"wear run: {cfg.loading.kind}, {cfg.run.cycles:.3g} cycles, wear law {cfg.wear.law}, "
+            f"{'built-in implant' if cfg.implant.kind == 'builtin' else cfg.implant.inlay_file}"
+        )
         result = run_wear(cfg, out_dir=out, device=device, resume=resume, progress=not quiet)
     except WarpwearError as exc:
         _fail(exc)
@@ -97,6 +104,53 @@ def run(
     typer.echo(f"  max wear / creep     {s['max_wear_depth_mm']:8.4f} / {s['max_creep_mm']:.4f} mm")
     typer.echo(f"  wear steps           {s['wear_steps']:8d} ({s['steps_limited_by_creep']} limited by creep)")
     typer.echo(f"  run time             {s['runtime_s']:8.2f} s on {s['device']}")
+    typer.echo(f"results in {out}")
+
+
+@app.command()
+def sensitivity(
+    config: Path | None = typer.Argument(None, help="TOML configuration; default: built-in implant, ISO 14243-1."),
+    out: Path = typer.Option(Path("results/sensitivity"), "--out", help="Results folder."),
+    device: str | None = typer.Option(None, "--device", help="cpu or cuda:0 (default: the configuration's)."),
+    cycles: float | None = typer.Option(
+        None, "--cycles", help="Cycles of the wear-loop gradient (default [run])."
+    ),
+    wear_loop: bool = typer.Option(
+        True,
+        "--wear-loop/--cycle-only",
+        help="Also differentiate the wear after the run's cycles (n_inc of every wear step held fixed).",
+    ),
+) -> None:
+    """Gradients of the cycle wear (and of the wear after millions of cycles) w.r.t. every input."""
+    from .config import load_config
+    from .sensitivity import sensitivity as run_sensitivity
+    from .sensitivity import write_sensitivity_results
+
+    try:
+        cfg = load_config(config)
+        typer.echo(
+            f"sensitivity: {cfg.loading.kind}, {cfg.loading.increments} increments, wear law {cfg.wear.law}"
+        )
+        result = run_sensitivity(cfg, cycles=cycles, wear_loop=wear_loop, device=device)
+        write_sensitivity_results(result, out)
+    except WarpwearError as exc:
+        _fail(exc)
+    typer.echo(
+        f"  cycle wear volume {result.cycle_volume_mm3 * 1e6:.4f} mm^3 per million cycles "
+        f"(value and gradient in {result.seconds['cycle']:.1f} s)"
+    )
+    which = "cycle"
+    if result.wear_gradient is not None:
+        which = "wear"
+        typer.echo(
+            f"  wear volume after {result.cycles:.3g} cycles {result.wear_volume_mm3:.3f} mm^3 "
+            f"({result.seconds['wear_steps']} wear steps, {result.seconds['wear_loop']:.1f} s)"
+        )
+    typer.echo(f"  largest normalised sensitivities of the {which} wear:")
+    for row in result.table(which)[:10]:
+        val = 100 * row["normalised"] if row["kind"] == "elasticity" else row["normalised"]
+        unit = "% per %" if row["kind"] == "elasticity" else row["kind"]
+        typer.echo(f"    {row['group'] + '.' + row['name']:28s} {val:+9.3f} {unit}")
     typer.echo(f"results in {out}")
 
 

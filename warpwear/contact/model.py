@@ -274,6 +274,12 @@ class ElasticFoundation:
         self.time_step_s = float(time_step_s)
         self._params.assign(self.params.as_array(self.time_step_s))
 
+    def set_params(self, params: ContactParams) -> None:
+        """Change the contact parameters (modulus, friction, ...) keeping geometry and caches."""
+        self._cmds = {}  # law, search radius and edge width are arguments of the recorded launches
+        self.params = params
+        self._params.assign(params.as_array(getattr(self, "time_step_s", 0.005)))
+
     def reset(self) -> None:
         """Forget the cached foot points (the next evaluation queries the BVH for every node)."""
         self._K = -1
@@ -511,6 +517,10 @@ class ElasticFoundation:
             contact_fields,
             dim=(K, N),
             inputs=[
+                face,
+                bary,
+                pose_arr,
+                prev_arr,
                 self._fverts,
                 self._fnormals,
                 self._ffaces,
@@ -519,10 +529,6 @@ class ElasticFoundation:
                 self._nnormals,
                 self._nareas,
                 self._nthick,
-                pose_arr,
-                prev_arr,
-                face,
-                bary,
                 self._params,
                 self.params.law_id,
             ],
@@ -530,8 +536,15 @@ class ElasticFoundation:
             device=d,
         )
         return ContactFields(
-            penetration_mm=outs[0], pressure_MPa=outs[1], contact_fraction=outs[2], normal_force_N=outs[3],
-            friction_force_N=outs[4], slip_mm=outs[5], generalized_force=outs[6], face=face, bary=bary,
+            penetration_mm=outs[0],
+            pressure_MPa=outs[1],
+            contact_fraction=outs[2],
+            normal_force_N=outs[3],
+            friction_force_N=outs[4],
+            slip_mm=outs[5],
+            generalized_force=outs[6],
+            face=face,
+            bary=bary,
         )
 
     def vertical_clearance(self, poses: np.ndarray) -> np.ndarray:

@@ -105,6 +105,9 @@ class CycleSolution:
     contact_nodes: np.ndarray
     runtime_s: float
     history: list = field(default_factory=list)
+    tangent: tuple | None = field(default=None, repr=False)
+    """(D, L), each (K, 6, 6): the tangent blocks of the total residual at ``poses`` (from the last
+    evaluation of the solve, so exact at the solution), d R_k / d q_k and d R_k / d q_(k-1)."""
 
     @property
     def max_force_residual_N(self) -> float:
@@ -372,6 +375,7 @@ def solve_cycle(
         contact_nodes=ev.contact_nodes,
         runtime_s=time.perf_counter() - t0,
         history=history,
+        tangent=(D, L),
     )
 
 

@@ -58,15 +58,31 @@ def cycle_wear(fields, inlay, wear: WearParams, device: str = "cpu") -> CycleWea
     depth = wp.empty(N, dtype=wp.float64, device=d)
     sliding = wp.empty(N, dtype=wp.float64, device=d)
     pmean = wp.empty(N, dtype=wp.float64, device=d)
-    wp.launch(wear_per_cycle, dim=N,
-              inputs=[slip, p, frac, cs, wp.array(wear.as_array(), dtype=wp.float64, device=d), wear.law_id],
-              outputs=[depth, sliding, pmean], device=d)
-    return CycleWear(cross_shear=cs.numpy(), principal_direction=principal.numpy(), depth_per_cycle_mm=depth.numpy(),
-                     sliding_mm=sliding.numpy(), mean_pressure_MPa=pmean.numpy())
+    wp.launch(
+        wear_per_cycle,
+        dim=N,
+        inputs=[slip, p, frac, cs, wp.array(wear.as_array(), dtype=wp.float64, device=d), wear.law_id],
+        outputs=[depth, sliding, pmean],
+        device=d,
+    )
+    return CycleWear(
+        cross_shear=cs.numpy(),
+        principal_direction=principal.numpy(),
+        depth_per_cycle_mm=depth.numpy(),
+        sliding_mm=sliding.numpy(),
+        mean_pressure_MPa=pmean.numpy(),
+    )
 
 
-def creep_between(mean_pressure_MPa: np.ndarray, thickness_mm: np.ndarray, t0_min: float, t1_min: float,
-                  creep: CreepParams, poisson_ratio: float, device: str = "cpu") -> np.ndarray:
+def creep_between(
+    mean_pressure_MPa: np.ndarray,
+    thickness_mm: np.ndarray,
+    t0_min: float,
+    t1_min: float,
+    creep: CreepParams,
+    poisson_ratio: float,
+    device: str = "cpu",
+) -> np.ndarray:
     """Creep depth [mm] added to every node from ``t0_min`` to ``t1_min`` under the cycle-mean pressure."""
     import warp as wp
 
@@ -74,17 +90,30 @@ def creep_between(mean_pressure_MPa: np.ndarray, thickness_mm: np.ndarray, t0_mi
 
     N = len(mean_pressure_MPa)
     out = wp.empty(N, dtype=wp.float64, device=device)
-    wp.launch(creep_increment, dim=N,
-              inputs=[wp.array(mean_pressure_MPa, dtype=wp.float64, device=device),
-                      wp.array(thickness_mm, dtype=wp.float64, device=device),
-                      wp.array(np.array([t0_min, t1_min]), dtype=wp.float64, device=device),
-                      wp.array(creep.as_array(poisson_ratio), dtype=wp.float64, device=device)],
-              outputs=[out], device=device)
+    wp.launch(
+        creep_increment,
+        dim=N,
+        inputs=[
+            wp.array(mean_pressure_MPa, dtype=wp.float64, device=device),
+            wp.array(thickness_mm, dtype=wp.float64, device=device),
+            wp.array(np.array([t0_min, t1_min]), dtype=wp.float64, device=device),
+            wp.array(creep.as_array(poisson_ratio), dtype=wp.float64, device=device),
+        ],
+        outputs=[out],
+        device=device,
+    )
     return out.numpy()
 
 
-def creep_cycles_to_depth(mean_pressure_MPa: np.ndarray, thickness_mm: np.ndarray, cycles: float, depth_mm: float,
-                          frequency_Hz: float, creep: CreepParams, poisson_ratio: float) -> float:
+def creep_cycles_to_depth(
+    mean_pressure_MPa: np.ndarray,
+    thickness_mm: np.ndarray,
+    cycles: float,
+    depth_mm: float,
+    frequency_Hz: float,
+    creep: CreepParams,
+    poisson_ratio: float,
+) -> float:
     """Cycles from ``cycles`` after which the deepest creep increment of any node reaches ``depth_mm``.
 
     The creep law is log-linear in time, so this is closed-form: the node with the largest

@@ -46,6 +46,12 @@ class WearParams:
     cs_cp_c2: float = 50.9
     cs_cp_exponent: float = -0.649
     """Exponent of CP in k(CS, CP) (k p then goes as p^(1 + exponent))."""
+    cs_cp_pressure_floor_MPa: float = 1.0
+    """Below this pressure [MPa] the wear factor is held at its value there, ``k p = k(p_s) p`` (see
+    kernels/wear.py): CP^(exponent) has an infinite value and slope at 0, so nodes entering contact would
+    make the cycle's wear a staircase that no gradient sees. 1 MPa is a lead (the low end of the
+    pin-on-plate pressures the law was fitted to, not read in the source); it lowers the 5-MC wear of the
+    built-in implant by about 1 % against 0.1 MPa."""
     archard_k_mm3_per_Nm: float = 2.0e-7
     """Constant wear factor of the Archard law [mm^3/(N m)] (the default law's value at CS 0.05, CP 10 MPa)."""
     contact_area_c0: float = 1.0e-10
@@ -59,7 +65,13 @@ class WearParams:
             v = getattr(self, f.name)
             if f.name != "law" and not np.isfinite(v):
                 raise ConfigError(f"[wear] {f.name} = {v} must be finite")
-        for name in ("cs_cp_scale", "archard_k_mm3_per_Nm", "cs_cp_c2", "contact_area_c2"):
+        for name in (
+            "cs_cp_scale",
+            "archard_k_mm3_per_Nm",
+            "cs_cp_c2",
+            "contact_area_c2",
+            "cs_cp_pressure_floor_MPa",
+        ):
             if getattr(self, name) < 0:
                 raise ConfigError(f"[wear] {name} = {getattr(self, name)} must not be negative")
         if self.cs_cp_exponent <= -1.0:
@@ -72,10 +84,19 @@ class WearParams:
     def as_array(self) -> np.ndarray:
         """The kernel parameter array of the chosen law (see kernels/wear.py)."""
         if self.law == "cs-cp":
-            return np.array([self.cs_cp_scale, self.cs_cp_c0, self.cs_cp_c1, self.cs_cp_c2, self.cs_cp_exponent])
+            return np.array(
+                [
+                    self.cs_cp_scale,
+                    self.cs_cp_c0,
+                    self.cs_cp_c1,
+                    self.cs_cp_c2,
+                    self.cs_cp_exponent,
+                    self.cs_cp_pressure_floor_MPa,
+                ]
+            )
         if self.law == "archard":
-            return np.array([self.archard_k_mm3_per_Nm, 0.0, 0.0, 0.0, 0.0])
-        return np.array([self.contact_area_c0, self.contact_area_c1, self.contact_area_c2, 0.0, 0.0])
+            return np.array([self.archard_k_mm3_per_Nm, 0.0, 0.0, 0.0, 0.0, 0.0])
+        return np.array([self.contact_area_c0, self.contact_area_c1, self.contact_area_c2, 0.0, 0.0, 0.0])
 
 
 def kp_cs_cp(cs, p, params: WearParams = WearParams()):
@@ -83,7 +104,11 @@ def kp_cs_cp(cs, p, params: WearParams = WearParams()):
     p = np.asarray(p, dtype=float)
     c = np.asarray(cs, dtype=float)
     val = params.cs_cp_scale * (params.cs_cp_c0 + params.cs_cp_c1 * (1 - np.exp(-params.cs_cp_c2 * c)))
-    return np.where(p > 0, val * np.power(np.maximum(p, 0.0), 1.0 + params.cs_cp_exponent), 0.0)
+    a = 1.0 + params.cs_cp_exponent
+    ps = params.cs_cp_pressure_floor_MPa
+    low = ps ** (a - 1.0) * p if ps > 0 else p
+    f = np.where(p >= ps, np.power(np.maximum(p, 0.0), a), low)
+    return np.where(p > 0, val * f, 0.0)
 
 
 @dataclass(frozen=True)

@@ -104,8 +104,12 @@ class WearState:
 
     @classmethod
     def initial(cls, n_nodes: int) -> WearState:
-        return cls(cycles=0.0, wear_mm=np.zeros(n_nodes), creep_mm=np.zeros(n_nodes),
-                   snapshots=[(0.0, np.zeros(n_nodes), np.zeros(n_nodes))])
+        return cls(
+            cycles=0.0,
+            wear_mm=np.zeros(n_nodes),
+            creep_mm=np.zeros(n_nodes),
+            snapshots=[(0.0, np.zeros(n_nodes), np.zeros(n_nodes))],
+        )
 
     def save(self, path: str | Path, fingerprint: str) -> Path:
         """Write the checkpoint atomically (npz)."""
@@ -116,12 +120,17 @@ class WearState:
         buf = io.BytesIO()
         snap = self.snapshots
         np.savez_compressed(
-            buf, cycles=self.cycles, wear=self.wear_mm, creep=self.creep_mm,
+            buf,
+            cycles=self.cycles,
+            wear=self.wear_mm,
+            creep=self.creep_mm,
             poses=self.poses if self.poses is not None else np.zeros((0, 6)),
             poses_before=self.poses_before if self.poses_before is not None else np.zeros((0, 6)),
             history=json.dumps([dataclasses.asdict(h) for h in self.history]),
-            snap_cycles=np.array([s[0] for s in snap]), snap_wear=np.array([s[1] for s in snap]),
-            snap_creep=np.array([s[2] for s in snap]), fingerprint=fingerprint,
+            snap_cycles=np.array([s[0] for s in snap]),
+            snap_wear=np.array([s[1] for s in snap]),
+            snap_creep=np.array([s[2] for s in snap]),
+            fingerprint=fingerprint,
         )
         return atomic_write_bytes(path, buf.getvalue())
 
@@ -129,15 +138,21 @@ class WearState:
     def load(cls, path: str | Path, fingerprint: str) -> WearState:
         with np.load(path, allow_pickle=False) as z:
             if str(z["fingerprint"]) != fingerprint:
-                raise ConfigError(f"checkpoint {path} belongs to another configuration: run without --resume "
-                                  "(or with the configuration it was started with)")
+                raise ConfigError(
+                    f"checkpoint {path} belongs to another configuration: run without --resume "
+                    "(or with the configuration it was started with)"
+                )
             poses, before = z["poses"], z["poses_before"]
             return cls(
-                cycles=float(z["cycles"]), wear_mm=z["wear"].copy(), creep_mm=z["creep"].copy(),
-                poses=poses.copy() if poses.size else None, poses_before=before.copy() if before.size else None,
+                cycles=float(z["cycles"]),
+                wear_mm=z["wear"].copy(),
+                creep_mm=z["creep"].copy(),
+                poses=poses.copy() if poses.size else None,
+                poses_before=before.copy() if before.size else None,
                 history=[StepRecord(**h) for h in json.loads(str(z["history"]))],
-                snapshots=list(zip(z["snap_cycles"].tolist(), list(z["snap_wear"]), list(z["snap_creep"]),
-                                   strict=True)),
+                snapshots=list(
+                    zip(z["snap_cycles"].tolist(), list(z["snap_wear"]), list(z["snap_creep"]), strict=True)
+                ),
             )
 
 
@@ -154,8 +169,9 @@ def wear_rate_regression(history: list[StepRecord], cycles_end: float, run: RunP
     if cycles_end <= start:
         pts = np.linspace(0.0, cycles_end, 5)
     else:
-        pts = np.concatenate([[start], np.arange(run.regression_interval_cycles, cycles_end + 1e-6,
-                                                 run.regression_interval_cycles)])
+        pts = np.concatenate(
+            [[start], np.arange(run.regression_interval_cycles, cycles_end + 1e-6, run.regression_interval_cycles)]
+        )
         pts = np.unique(np.clip(pts[pts >= start], start, cycles_end))
         if pts[-1] < cycles_end:
             pts = np.append(pts, cycles_end)
@@ -164,8 +180,12 @@ def wear_rate_regression(history: list[StepRecord], cycles_end: float, run: RunP
         slope, intercept = np.polyfit(pts, vol, 1)
     else:
         slope, intercept = (v[-1] / max(n[-1], 1.0), 0.0)
-    return {"wear_rate_mm3_per_Mc": float(slope * 1e6), "intercept_mm3": float(intercept),
-            "regression_cycles": pts.tolist(), "regression_volume_mm3": vol.tolist()}
+    return {
+        "wear_rate_mm3_per_Mc": float(slope * 1e6),
+        "intercept_mm3": float(intercept),
+        "regression_cycles": pts.tolist(),
+        "regression_volume_mm3": vol.tolist(),
+    }
 
 
 @dataclass
@@ -219,9 +239,19 @@ class WearResult:
 class WearSimulation:
     """The adaptive wear-step loop of one configuration (implant, loading, models, run length)."""
 
-    def __init__(self, implant, bc, *, contact, solver, wear: WearParams = WearParams(),
-                 creep: CreepParams = CreepParams(), run: RunParams = RunParams(), device: str = "cpu",
-                 fingerprint: str = ""):
+    def __init__(
+        self,
+        implant,
+        bc,
+        *,
+        contact,
+        solver,
+        wear: WearParams = WearParams(),
+        creep: CreepParams = CreepParams(),
+        run: RunParams = RunParams(),
+        device: str = "cpu",
+        fingerprint: str = "",
+    ):
         from ..contact.model import ElasticFoundation
 
         self.implant = implant
@@ -235,7 +265,9 @@ class WearSimulation:
         self.base = implant.inlay
         self.model = ElasticFoundation(implant.femur, implant.inlay, contact, device=device)
         self.frequency_Hz = float(run.frequency_Hz or bc.frequency_Hz)
-        self.fingerprint = fingerprint or hashlib.sha1(repr((contact, solver, wear, creep, run)).encode()).hexdigest()
+        self.fingerprint = (
+            fingerprint or hashlib.sha1(repr((contact, solver, wear, creep, run)).encode()).hexdigest()
+        )
 
     def surface(self, state: WearState):
         """The current articulating surface: the original one displaced by wear and creep."""
@@ -265,8 +297,15 @@ class WearSimulation:
         remaining = rp.cycles - state.cycles
         dmax = float(cw.depth_per_cycle_mm.max())
         n_wear = rp.step_depth_mm / dmax if dmax > 0 else np.inf
-        n_creep = creep_cycles_to_depth(cw.mean_pressure_MPa, surface.thickness, state.cycles, rp.step_depth_mm,
-                                        self.frequency_Hz, self.creep, self.contact.poisson_ratio)
+        n_creep = creep_cycles_to_depth(
+            cw.mean_pressure_MPa,
+            surface.thickness,
+            state.cycles,
+            rp.step_depth_mm,
+            self.frequency_Hz,
+            self.creep,
+            self.contact.poisson_ratio,
+        )
         n_inc = min(n_wear, n_creep)
         limited = "wear" if n_wear <= n_creep else "creep"
         if n_inc >= remaining:
@@ -274,27 +313,47 @@ class WearSimulation:
         n_inc = max(float(np.floor(n_inc)) if limited != "end" else n_inc, min(rp.min_step_cycles, remaining))
         t_start = state.cycles / self.frequency_Hz / 60.0
         t_end = (state.cycles + n_inc) / self.frequency_Hz / 60.0
-        dcreep = creep_between(cw.mean_pressure_MPa, surface.thickness, t_start, t_end, self.creep,
-                               self.contact.poisson_ratio, self.device)
+        dcreep = creep_between(
+            cw.mean_pressure_MPa,
+            surface.thickness,
+            t_start,
+            t_end,
+            self.creep,
+            self.contact.poisson_ratio,
+            self.device,
+        )
         wear = state.wear_mm + cw.depth_per_cycle_mm * n_inc
         creep = state.creep_mm + dcreep
         areas = self.base.areas
         rec = StepRecord(
-            step=len(state.history) + 1, cycles_start=state.cycles, cycles=float(n_inc), limited_by=limited,
-            wear_volume_mm3=float(areas @ wear), creep_volume_mm3=float(areas @ creep),
-            max_wear_depth_mm=float(wear.max()), max_creep_mm=float(creep.max()),
+            step=len(state.history) + 1,
+            cycles_start=state.cycles,
+            cycles=float(n_inc),
+            limited_by=limited,
+            wear_volume_mm3=float(areas @ wear),
+            creep_volume_mm3=float(areas @ creep),
+            max_wear_depth_mm=float(wear.max()),
+            max_creep_mm=float(creep.max()),
             wear_rate_mm3_per_Mc=float(areas @ cw.depth_per_cycle_mm * 1e6),
             peak_pressure_MPa=float(cycle.peak_pressure_MPa.max()),
             max_contact_area_mm2=float(cycle.contact_area_mm2.max()),
-            newton_iterations=int(cycle.solution.iterations), seconds=time.perf_counter() - t0,
+            newton_iterations=int(cycle.solution.iterations),
+            seconds=time.perf_counter() - t0,
         )
-        new = WearState(cycles=state.cycles + n_inc, wear_mm=wear, creep_mm=creep, poses=cycle.solution.poses.copy(),
-                        poses_before=state.poses, history=[*state.history, rec],
-                        snapshots=[*state.snapshots, (state.cycles + n_inc, wear.copy(), creep.copy())])
+        new = WearState(
+            cycles=state.cycles + n_inc,
+            wear_mm=wear,
+            creep_mm=creep,
+            poses=cycle.solution.poses.copy(),
+            poses_before=state.poses,
+            history=[*state.history, rec],
+            snapshots=[*state.snapshots, (state.cycles + n_inc, wear.copy(), creep.copy())],
+        )
         return new, cycle, cw
 
-    def run(self, state: WearState | None = None, *, checkpoint: str | Path | None = None, progress: bool = False
-            ) -> WearResult:
+    def run(
+        self, state: WearState | None = None, *, checkpoint: str | Path | None = None, progress: bool = False
+    ) -> WearResult:
         """Run to ``run.cycles``; with ``checkpoint`` the state is saved after every step (and read from
         there by the caller to resume)."""
         t0 = time.perf_counter()
@@ -325,5 +384,12 @@ class WearSimulation:
             self.model.set_inlay(surface)
             cycle = solve_contact_cycle(self.model, self.bc, self.solver, initial=state.poses)
             cw = cycle_wear(cycle.fields, surface, self.wear, self.device)
-        return WearResult(state=state, run=rp, base_inlay=self.base, last_cycle=cycle, last_wear=cw,
-                          runtime_s=time.perf_counter() - t0, device=self.device)
+        return WearResult(
+            state=state,
+            run=rp,
+            base_inlay=self.base,
+            last_cycle=cycle,
+            last_wear=cw,
+            runtime_s=time.perf_counter() - t0,
+            device=self.device,
+        )

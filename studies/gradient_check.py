@@ -1,0 +1,103 @@
+"""Gradient check: the JAX gradient of a cycle's wear volume against central finite differences at two
+steps, for every parameter class, under a chosen wear law.
+
+    python studies/gradient_check.py [--law cs-cp|archard|contact-area] [--smoke]
+
+Prints, per parameter, the gradient, the central differences at h and h/4, their relative differences
+to the gradient and the normalised sensitivity dW/dp * p / W. Where the two differences disagree with
+each other the wear is not smooth at the scale of h (see tests/test_diff.py for the known cases:
+cross-shear under k(CS, CP) for the ML position and friction; the IE torque inside the dead zone).
+Units: mm, N, MPa, deg; volume in mm^3 per cycle.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+
+CASES = [
+    (("offset", "flexion_deg"), 0.1),
+    (("offset", "axial_force_N"), 20.0),
+    (("offset", "ap"), 5.0),
+    (("offset", "ie"), 0.3),
+    (("scale", "flexion_deg"), 0.01),
+    (("scale", "axial_force_N"), 0.01),
+    (("scale", "ap"), 0.02),
+    (("scale", "ie"), 0.02),
+    (("phase_pct", "flexion_deg"), 0.2),
+    (("phase_pct", "ap"), 0.2),
+    (("phase_pct", "ie"), 0.2),
+    (("position", "ml_mm"), 0.1),
+    (("position", "ap_mm"), 0.1),
+    (("position", "ie_deg"), 0.2),
+    (("position", "slope_deg"), 0.2),
+    (("model", "friction"), 0.004),
+    (("model", "modulus_MPa"), 10.0),
+    (("model", "wear_scale"), 0.01),
+]
+
+
+def main(argv=None) -> list[dict]:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--law", default="cs-cp", choices=["cs-cp", "archard", "contact-area"])
+    ap.add_argument(
+        "--smoke",
+        action="store_true",
+        help="coarse mesh, 40 increments, four smooth parameters (flexion and axial scale, AP position, wear scale)",
+    )
+    args = ap.parse_args(argv)
+
+    import jax
+
+    from warpwear.diff import CycleProblem
+    from warpwear.sensitivity import study_config
+
+    cfg = study_config(smoke=args.smoke)
+    cfg = cfg.replace(wear=dataclasses.replace(cfg.wear, law=args.law))
+    prob = CycleProblem(cfg)
+    theta = prob.default_parameters()
+
+    def f(t):
+        return prob.cycle(t)["volume_mm3"]
+
+    value, grad = jax.value_and_grad(f)(theta)
+    value = float(value)
+    print(f"law {args.law}: wear of a cycle {value:.6e} mm^3")
+
+    def moved(path, x):
+        t = jax.tree_util.tree_map(lambda a: a, theta)
+        t[path[0]][path[1]] = x
+        return t
+
+    rows = []
+    smoke = {"scale/flexion_deg", "scale/axial_force_N", "position/ap_mm", "model/wear_scale"}
+    for path, h in [c for c in CASES if "/".join(c[0]) in smoke] if args.smoke else CASES:
+        if path[1] not in theta[path[0]]:
+            continue
+        x0 = theta[path[0]][path[1]]
+        ad = float(grad[path[0]][path[1]])
+        fds = [(float(f(moved(path, x0 + s))) - float(f(moved(path, x0 - s)))) / (2 * s) for s in (h, h / 4)]
+        rel = [abs(ad - d) / abs(d) if d else float("inf") for d in fds]
+        el = ad * (float(x0) if float(x0) else 1.0) / value
+        rows.append(
+            {
+                "parameter": "/".join(path),
+                "h": h,
+                "gradient": ad,
+                "fd_h": fds[0],
+                "fd_h4": fds[1],
+                "rel_h": rel[0],
+                "rel_h4": rel[1],
+                "normalised": el,
+            }
+        )
+        print(
+            f"{path[0]:10s} {path[1]:14s} grad {ad: .4e}  fd(h={h:g}) {fds[0]: .4e} ({rel[0]:.3f})  "
+            f"fd(h/4) {fds[1]: .4e} ({rel[1]:.3f})  dW/dp p/W {el: .3g}",
+            flush=True,
+        )
+    return rows
+
+
+if __name__ == "__main__":
+    main()
