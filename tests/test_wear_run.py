@@ -30,9 +30,11 @@ def _variant(**changes) -> Config:
 def test_iso_wear_rate_is_in_the_range_of_this_law(baseline):
     """Built-in implant, ISO 14243-1: a wear rate of the order this law gives for such implants (1-10s mm^3/Mc)."""
     s = baseline.summary()
-    print(f"ISO 14243-1, built-in implant: wear rate {s['wear_rate_mm3_per_Mc']:.2f} mm^3/Mc, "
-          f"{s['wear_volume_mm3']:.1f} mm^3 and {s['mass_loss_mg']:.1f} mg after {s['cycles']:.0f} cycles, "
-          f"creep {s['creep_volume_mm3']:.2f} mm^3, {s['wear_steps']} steps, {s['runtime_s']:.1f} s")
+    print(
+        f"ISO 14243-1, built-in implant: wear rate {s['wear_rate_mm3_per_Mc']:.2f} mm^3/Mc, "
+        f"{s['wear_volume_mm3']:.1f} mm^3 and {s['mass_loss_mg']:.1f} mg after {s['cycles']:.0f} cycles, "
+        f"creep {s['creep_volume_mm3']:.2f} mm^3, {s['wear_steps']} steps, {s['runtime_s']:.1f} s"
+    )
     assert 1.0 <= s["wear_rate_mm3_per_Mc"] <= 20.0
     assert s["cycles"] == pytest.approx(5e6)
     assert s["mass_loss_mg"] == pytest.approx(s["wear_volume_mm3"] * 0.935, rel=1e-12)
@@ -58,7 +60,9 @@ def test_more_increments_change_the_wear_by_less_than_0_2_percent(baseline):
     """200 against 400 increments per cycle changes the 5-MC wear volume by less than 0.2 %."""
     fine = run_wear(_variant(loading={"increments": 400}))
     change = fine.wear_volume_mm3 / baseline.wear_volume_mm3 - 1
-    print(f"400 increments: {fine.wear_volume_mm3:.4f} mm^3 against {baseline.wear_volume_mm3:.4f} ({100 * change:+.3f} %)")
+    print(
+        f"400 increments: {fine.wear_volume_mm3:.4f} mm^3 against {baseline.wear_volume_mm3:.4f} ({100 * change:+.3f} %)"
+    )
     assert abs(change) < 0.002
 
 
@@ -66,7 +70,9 @@ def test_halving_the_step_depth_changes_the_wear_by_less_than_2_percent(baseline
     """A 0.005 mm step against the 0.01 mm step changes the 5-MC wear volume by less than 2 %."""
     fine = run_wear(_variant(run={"step_depth_mm": 0.005}))
     change = fine.wear_volume_mm3 / baseline.wear_volume_mm3 - 1
-    print(f"0.005 mm steps: {fine.wear_volume_mm3:.4f} mm^3 ({100 * change:+.3f} %), {fine.summary()['wear_steps']} steps")
+    print(
+        f"0.005 mm steps: {fine.wear_volume_mm3:.4f} mm^3 ({100 * change:+.3f} %), {fine.summary()['wear_steps']} steps"
+    )
     assert abs(change) < 0.02
 
 
@@ -79,9 +85,14 @@ def test_mesh_refinement_changes_the_wear_by_less_than_2_percent(baseline):
 
 
 def _small(cycles: float = 2e6) -> Config:
-    return Config.from_dict({"implant": {"inlay_resolution_mm": 1.8, "femur_resolution_mm": 1.0},
-                             "loading": {"increments": 40}, "run": {"cycles": cycles},
-                             "output": {"vtu": True, "figures": False}})
+    return Config.from_dict(
+        {
+            "implant": {"inlay_resolution_mm": 1.8, "femur_resolution_mm": 1.0},
+            "loading": {"increments": 40},
+            "run": {"cycles": cycles},
+            "output": {"vtu": True, "figures": False},
+        }
+    )
 
 
 def test_killed_and_resumed_run_gives_the_same_wear(tmp_path, monkeypatch):
@@ -117,8 +128,8 @@ def test_killed_and_resumed_run_gives_the_same_wear(tmp_path, monkeypatch):
 def test_resume_refuses_a_checkpoint_of_another_configuration(tmp_path):
     """Resuming with a changed configuration is refused (the checkpoint is tied to the configuration)."""
     from warpwear.errors import ConfigError
-    from warpwear.wear_run import simulation_for
     from warpwear.wear.simulate import WearState
+    from warpwear.wear_run import simulation_for
 
     cfg = _small(1e5)
     sim = simulation_for(cfg)
@@ -135,16 +146,40 @@ def test_run_command_writes_the_results_folder(tmp_path):
     from warpwear.io import write_toml
 
     cfg = tmp_path / "small.toml"
-    write_toml(cfg, {"implant": {"inlay_resolution_mm": 1.8, "femur_resolution_mm": 1.0},
-                     "loading": {"increments": 40}, "run": {"cycles": 1e6}})
+    write_toml(
+        cfg,
+        {
+            "implant": {"inlay_resolution_mm": 1.8, "femur_resolution_mm": 1.0},
+            "loading": {"increments": 40},
+            "run": {"cycles": 1e6},
+        },
+    )
     out = tmp_path / "run"
     main(["run", str(cfg), "--out", str(out), "--quiet"])
     s = json.loads((out / "summary.json").read_text())
-    for key in ("wear_rate_mm3_per_Mc", "wear_volume_mm3", "creep_volume_mm3", "mass_loss_mg", "cycles",
-                "wear_steps", "max_wear_depth_mm", "max_creep_mm", "runtime_s", "device"):
+    for key in (
+        "wear_rate_mm3_per_Mc",
+        "wear_volume_mm3",
+        "creep_volume_mm3",
+        "mass_loss_mg",
+        "cycles",
+        "wear_steps",
+        "max_wear_depth_mm",
+        "max_creep_mm",
+        "runtime_s",
+        "device",
+    ):
         assert key in s
     assert s["cycles"] == pytest.approx(1e6)
-    for name in ("maps.png", "volume.png", "cycle.png", "history.csv", "kinematics.csv", "config.toml", "wear.pvd"):
+    for name in (
+        "maps.png",
+        "volume.png",
+        "cycle.png",
+        "history.csv",
+        "kinematics.csv",
+        "config.toml",
+        "wear.pvd",
+    ):
         assert (out / name).exists(), name
     vtus = sorted(out.glob("wear_*.vtu"))
     assert len(vtus) == s["wear_steps"] + 1

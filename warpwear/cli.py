@@ -10,7 +10,7 @@ from pathlib import Path
 
 import typer
 
-from .errors import WarpwearError
+from .errors import ConfigError, WarpwearError
 
 app = typer.Typer(
     add_completion=False,
@@ -152,6 +152,46 @@ def sensitivity(
         unit = "% per %" if row["kind"] == "elasticity" else row["kind"]
         typer.echo(f"    {row['group'] + '.' + row['name']:28s} {val:+9.3f} {unit}")
     typer.echo(f"results in {out}")
+
+
+@app.command()
+def diagnose(
+    bundle: Path = typer.Argument(..., help="Measured-data bundle folder (manifest.toml; see the README)."),
+    out: Path | None = typer.Option(None, "--out", help="Report folder (default: results/diagnose-<bundle>)."),
+    device: str | None = typer.Option(None, "--device", help="cpu or cuda:0 (default: the bundle config's)."),
+    cause: list[str] | None = typer.Option(None, "--cause", help="Fit only these causes (repeatable)."),
+) -> None:
+    """What the model gets wrong on a bench test, the likely cause, and the gain from fixing it."""
+    from .diagnose import load_bundle
+    from .diagnose.causes import CAUSES
+    from .diagnose.engine import diagnose as run_diagnose
+    from .diagnose.report import write_report
+
+    try:
+        b = load_bundle(bundle)
+        if cause:
+            unknown = [c for c in cause if c not in CAUSES]
+            if unknown:
+                raise ConfigError(f"--cause {', '.join(unknown)}: unknown; the registry has {', '.join(CAUSES)}")
+        typer.echo(
+            f"diagnose: {b.name}{' (synthetic)' if b.synthetic else ''}, {b.test.cycles:.3g} cycles, "
+            f"{len(b.test.wear_specimens)} wear specimens"
+        )
+
+        def tell(name, fit):
+            typer.echo(f"  {name:18s} delta BIC {fit.delta_bic:12.1f}   {fit.cause.describe(fit.x)}")
+
+        d = run_diagnose(b, causes=cause or None, device=device, progress=tell)
+        folder = write_report(d, out or Path("results") / f"diagnose-{Path(bundle).resolve().name}")
+    except WarpwearError as exc:
+        _fail(exc)
+    typer.echo(
+        f"verdict: {d.verdict}"
+        + (f": {d.named} ({d.best.cause.describe(d.best.x, d.best.std)})" if d.named else "")
+    )
+    for m, (a, e) in d.held_out_gain().items():
+        typer.echo(f"  held-out {m}: chi2 {a:.1f} -> {e:.1f}")
+    typer.echo(f"report in {folder / 'report.md'}")
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -97,7 +97,9 @@ def contact_fields_numpy(
         r = np.clip(ge / h, 0.0, None)
         cap = 0.9
         p = np.where(
-            r < cap, -K * np.log1p(-np.minimum(r, cap)), -K * np.log(1 - cap) + K / (h * (1 - cap)) * (ge - cap * h)
+            r < cap,
+            -K * np.log1p(-np.minimum(r, cap)),
+            -K * np.log(1 - cap) + K / (h * (1 - cap)) * (ge - cap * h),
         )
         p = np.where(ge > 0, p, 0.0)
     A = inlay.areas
@@ -148,9 +150,18 @@ def generalized_force_numpy(
     )
 
 
-def solve_cycle_numpy(femur: FemurSurface, inlay: InlaySurface, bc, params: ContactParams, *,
-                      increments=None, tol_force_N: float = 0.1, tol_moment_Nmm: float = 2.0,
-                      max_iterations: int = 30, first_guess: np.ndarray | None = None) -> np.ndarray:
+def solve_cycle_numpy(
+    femur: FemurSurface,
+    inlay: InlaySurface,
+    bc,
+    params: ContactParams,
+    *,
+    increments=None,
+    tol_force_N: float = 0.1,
+    tol_moment_Nmm: float = 2.0,
+    max_iterations: int = 30,
+    first_guess: np.ndarray | None = None,
+) -> np.ndarray:
     """Quasi-static equilibrium of consecutive increments of a cycle, one after the other, in plain NumPy.
 
     Newton's method with a finite-difference Jacobian on the free degrees of freedom, each increment
@@ -175,8 +186,13 @@ def solve_cycle_numpy(femur: FemurSurface, inlay: InlaySurface, bc, params: Cont
 
     def R(k, q, qp):
         Qc = contact_fields_numpy(femur, inlay, q, qp, params, dt, mesh=mesh)["generalized_force"].sum(axis=0)
-        Qe = external_generalized_force(q[None], bc.axial_force_N[k:k + 1], {d: v[k:k + 1] for d, v in applied.items()},
-                                        axial_point_xy=axial_xy, jacobian=False)[0]
+        Qe = external_generalized_force(
+            q[None],
+            bc.axial_force_N[k : k + 1],
+            {d: v[k : k + 1] for d, v in applied.items()},
+            axial_point_xy=axial_xy,
+            jacobian=False,
+        )[0]
         Qr = restraint_generalized_force(q[None], bc.restraints, bc.modes, jacobian=False)[0]
         return (Qc + Qe + Qr)[free]
 

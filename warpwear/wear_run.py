@@ -39,14 +39,29 @@ def simulation_for(config: Config, device: str | None = None) -> WearSimulation:
     dev = resolve_device(device or config.device)
     implant = config.implant.build()
     bc = config.loading.boundary_conditions()
-    sim = WearSimulation(implant, bc, contact=config.contact, solver=config.solver, wear=config.wear,
-                         creep=config.creep, run=config.run, device=dev, fingerprint=config.fingerprint())
+    sim = WearSimulation(
+        implant,
+        bc,
+        contact=config.contact,
+        solver=config.solver,
+        wear=config.wear,
+        creep=config.creep,
+        run=config.run,
+        device=dev,
+        fingerprint=config.fingerprint(),
+    )
     sim.implant_description = implant.description
     return sim
 
 
-def run_wear(config: Config | None = None, *, out_dir: str | Path | None = None, device: str | None = None,
-             resume: bool = False, progress: bool = False) -> WearResult:
+def run_wear(
+    config: Config | None = None,
+    *,
+    out_dir: str | Path | None = None,
+    device: str | None = None,
+    resume: bool = False,
+    progress: bool = False,
+) -> WearResult:
     """Predict wear and creep for ``config`` (default: built-in implant, ISO 14243-1, 5 million cycles).
 
     With ``out_dir`` the state is checkpointed after every step and the results folder written at the
@@ -64,8 +79,12 @@ def run_wear(config: Config | None = None, *, out_dir: str | Path | None = None,
             raise ConfigError(f"nothing to resume: no checkpoint {ckpt}")
         state = WearState.load(ckpt, sim.fingerprint)
     result = sim.run(state, checkpoint=ckpt, progress=progress)
-    result.extras.update(config=config.replace(device=sim.device), implant=sim.implant, bc=sim.bc,
-                         implant_description=sim.implant_description)
+    result.extras.update(
+        config=config.replace(device=sim.device),
+        implant=sim.implant,
+        bc=sim.bc,
+        implant_description=sim.implant_description,
+    )
     result.runtime_s = time.perf_counter() - t0
     if out_dir is not None:
         write_wear_results(result, out_dir)
@@ -75,10 +94,23 @@ def run_wear(config: Config | None = None, *, out_dir: str | Path | None = None,
 
 def history_columns(result: WearResult) -> dict[str, np.ndarray]:
     h = result.state.history
-    cols = {name: np.array([getattr(r, name) for r in h]) for name in (
-        "step", "cycles_start", "cycles", "wear_volume_mm3", "creep_volume_mm3", "max_wear_depth_mm",
-        "max_creep_mm", "wear_rate_mm3_per_Mc", "peak_pressure_MPa", "max_contact_area_mm2", "newton_iterations",
-        "seconds")}
+    cols = {
+        name: np.array([getattr(r, name) for r in h])
+        for name in (
+            "step",
+            "cycles_start",
+            "cycles",
+            "wear_volume_mm3",
+            "creep_volume_mm3",
+            "max_wear_depth_mm",
+            "max_creep_mm",
+            "wear_rate_mm3_per_Mc",
+            "peak_pressure_MPa",
+            "max_contact_area_mm2",
+            "newton_iterations",
+            "seconds",
+        )
+    }
     cols["cycles_end"] = cols["cycles_start"] + cols["cycles"]
     cols["limited_by_creep"] = np.array([r.limited_by == "creep" for r in h], dtype=int)
     cols["limited_by_end"] = np.array([r.limited_by == "end" for r in h], dtype=int)
@@ -96,8 +128,12 @@ def volume_figure(result: WearResult):
     ax.plot(n, [0.0] + [r.creep_volume_mm3 for r in h], "s-", label="creep volume")
     reg = wear_rate_regression(h, result.state.cycles, result.run)
     x = np.array(reg["regression_cycles"])
-    ax.plot(x / 1e6, reg["intercept_mm3"] + reg["wear_rate_mm3_per_Mc"] * x / 1e6, "k--",
-            label=f"regression: {reg['wear_rate_mm3_per_Mc']:.2f} mm$^3$/Mc")
+    ax.plot(
+        x / 1e6,
+        reg["intercept_mm3"] + reg["wear_rate_mm3_per_Mc"] * x / 1e6,
+        "k--",
+        label=f"regression: {reg['wear_rate_mm3_per_Mc']:.2f} mm$^3$/Mc",
+    )
     ax.set_xlabel("Cycles [million]")
     ax.set_ylabel("Volume [mm$^3$]")
     ax.grid(True, alpha=0.4)
@@ -109,7 +145,15 @@ def volume_figure(result: WearResult):
 def write_wear_results(result: WearResult, out_dir: str | Path) -> Path:
     """Write the results folder of a wear run (whole or not at all); returns its path."""
     from .contact_run import cycle_columns, cycle_figure
-    from .io import figure_surface_maps, result_folder, save_figure, write_csv, write_json, write_toml, write_vtu_series
+    from .io import (
+        figure_surface_maps,
+        result_folder,
+        save_figure,
+        write_csv,
+        write_json,
+        write_toml,
+        write_vtu_series,
+    )
 
     config: Config = result.extras.get("config") or Config.default()
     implant = result.extras.get("implant")
@@ -128,19 +172,34 @@ def write_wear_results(result: WearResult, out_dir: str | Path) -> Path:
             outline = implant.outline_xy if implant is not None else None
             fields = [s.wear_mm, s.creep_mm, s.wear_mm + s.creep_mm]
             titles = ["wear depth", "creep", "wear + creep"]
-            save_figure(figure_surface_maps(base.points[:, :2], base.triangles, fields, titles,
-                                            label=f"Depth after {s.cycles / 1e6:.2f} million cycles [mm]",
-                                            outline_xy=outline, side=base.knee_side, cmap="viridis"),
-                        tmp / "maps.png")
+            save_figure(
+                figure_surface_maps(
+                    base.points[:, :2],
+                    base.triangles,
+                    fields,
+                    titles,
+                    label=f"Depth after {s.cycles / 1e6:.2f} million cycles [mm]",
+                    outline_xy=outline,
+                    side=base.knee_side,
+                    cmap="viridis",
+                ),
+                tmp / "maps.png",
+            )
             save_figure(volume_figure(result), tmp / "volume.png")
             save_figure(cycle_figure(result.last_cycle), tmp / "cycle.png")
         if config.output.vtu:
             steps, pts, times = [], [], []
             for cycles, wear, creep in s.snapshots:
                 total = wear + creep
-                steps.append({"wear_mm": wear, "creep_mm": creep, "deviation_mm": total,
-                              "axial_deviation_mm": total * base.normals[:, 2],
-                              "thickness_mm": base.thickness - total})
+                steps.append(
+                    {
+                        "wear_mm": wear,
+                        "creep_mm": creep,
+                        "deviation_mm": total,
+                        "axial_deviation_mm": total * base.normals[:, 2],
+                        "thickness_mm": base.thickness - total,
+                    }
+                )
                 pts.append(base.points - total[:, None] * base.normals)
                 times.append(float(cycles))
             # the last cycle's pressure and cross-shear ride along on the final frame

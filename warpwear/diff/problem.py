@@ -35,7 +35,7 @@ from ..config import Config
 from ..contact.loads import external_generalized_force, restraint_generalized_force
 from ..contact.model import ElasticFoundation
 from ..contact.solver import free_dofs, solve_cycle
-from ..errors import ConvergenceError
+from ..errors import ContactError, ConvergenceError
 from ..frame import DOF_INDEX, DOF_IS_ANGLE, DOF_SIGN
 
 __all__ = ["CycleProblem", "CHANNELS", "POSITION", "MODEL"]
@@ -376,18 +376,53 @@ class CycleProblem:
         }
         self._host_setup(nodes, normals, areas, thickness, cparams)
         bc = self._host_bc(ch)
-        try:
-            sol = solve_cycle(self.model, bc, self.config.solver, initial=self._last_poses)
-        except ConvergenceError:
-            if self._last_poses is None:
-                raise
-            # the last solution (of other parameters) was a poor start: solve from the cold start
-            sol = solve_cycle(self.model, bc, self.config.solver)
+        sol = self._robust_solve(bc)
         self._last_poses = sol.poses.copy()
         # the solve's last evaluation was at the solution: keep its tangent for the adjoint
         key = _digest(sol.poses, flexion, axial, ap, ie, axial_ml, nodes, normals, areas, thickness, cparams)
         self._tangent_cache = (key, sol.tangent)
         return sol.poses
+
+    def _robust_solve(self, bc):
+        """The cycle's equilibrium, from the last solution; where that fails (a poor start for other
+        parameters or another surface, or cached foot points that mislead the face walk), again with the
+        caches cleared, then from the cold start, then with steps a quarter as long and, as the last
+        fallback, five times the tolerances (an increment that stalls just above them on a coarse, faceted
+        femur). Used by the many parameter sets of the fits of warpwear diagnose."""
+        sp = self.config.solver
+        relaxed = dataclasses.replace(
+            sp,
+            tol_force_N=5 * sp.tol_force_N,
+            tol_moment_Nmm=5 * sp.tol_moment_Nmm,
+            max_iterations=2 * sp.max_iterations,
+            max_step_mm=sp.max_step_mm / 4,
+            max_step_deg=sp.max_step_deg / 4,
+        )
+        short = dataclasses.replace(
+            sp,
+            max_iterations=2 * sp.max_iterations,
+            max_step_mm=sp.max_step_mm / 4,
+            max_step_deg=sp.max_step_deg / 4,
+        )
+        attempts = [
+            (sp, self._last_poses, False),
+            (sp, self._last_poses, True),
+            (sp, None, True),
+            (short, self._last_poses, True),
+            (relaxed, self._last_poses, True),
+            (relaxed, None, True),
+        ]
+        if self._last_poses is None:  # a cold start: the warm variants are the same solve
+            attempts = [(sp, None, False), (short, None, True), (relaxed, None, True)]
+        error = None
+        for params, start, reset in attempts:
+            if reset:
+                self.model.reset()
+            try:
+                return solve_cycle(self.model, bc, params, initial=start)
+            except (ConvergenceError, ContactError) as err:
+                error = error or err
+        raise error
 
     def _host_jacobian(self, poses, flexion, axial, ap, ie, axial_ml, nodes, normals, areas, thickness, cparams):
         from ..contact.solver import residual as solver_residual

@@ -139,7 +139,8 @@ def evaluate(
         spacing_mm=spacing_mm,
         force_N=force,
         radius_mm=float(np.sqrt(area / np.pi)),
-        force_exact_N=closed_form_force(radius_mm, penetration_mm, thickness_mm, params.confined_modulus_MPa, law,
-                                        params.contact_onset_mm),
+        force_exact_N=closed_form_force(
+            radius_mm, penetration_mm, thickness_mm, params.confined_modulus_MPa, law, params.contact_onset_mm
+        ),
         radius_exact_mm=a,
     )

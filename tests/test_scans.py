@@ -1,0 +1,167 @@
+"""Tests of the scan pipeline: ICP, two-stage alignment and the axial deviation map, on synthetic scans of the
+built-in inlay (scanner noise 0.02 mm along the normal, a known rigid misalignment, a known wear dimple)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import trimesh
+
+from warpwear.diagnose import (
+    ScanData,
+    align_scans,
+    default_reference_mask,
+    deviation_map,
+    icp,
+    rotation_angle_deg,
+    scan_noise_estimate,
+    surface_height,
+)
+from warpwear.diagnose.scans import _rotation
+
+NOISE_MM = 0.02
+DEPTH_MM = 0.1
+CENTRE_MM = (0.0, 20.0)  # the lowest point of the left dish
+SIGMA_MM = 5.0
+AXIS = np.array([0.3, -0.5, 0.8]) / np.linalg.norm([0.3, -0.5, 0.8])
+R_TRUE = _rotation(np.radians(3.0) * AXIS)  # 3 deg about a tilted axis
+T_TRUE = np.array([0.8, -0.6, 0.5])  # [mm], 1.1 mm
+N_POINTS = 80_000  # about 14 points per mm^2 of the seen surface (0.27 mm spacing)
+HEIGHT = dict(radius_mm=1.0)
+
+
+def dimple(x, y):
+    """Axial wear [mm]: a Gaussian dimple 0.1 mm deep, sigma 5 mm, in the left dish."""
+    return DEPTH_MM * np.exp(-((x - CENTRE_MM[0]) ** 2 + (y - CENTRE_MM[1]) ** 2) / (2 * SIGMA_MM**2))
+
+
+@pytest.fixture(scope="module")
+def implant():
+    from warpwear.implant import Implant
+
+    return Implant.builtin(inlay_resolution_mm=1.5, femur_resolution_mm=1.0)
+
+
+@pytest.fixture(scope="module")
+def seen(implant):
+    """The part of the inlay an optical scanner sees from above: the top surface and the side walls."""
+    mesh = implant.inlay_mesh
+    return mesh.submesh([np.flatnonzero(mesh.face_normals[:, 2] > -0.5)], append=True)
+
+
+def scan(seen, seed, *, wear=None, pose=None, n=N_POINTS) -> ScanData:
+    """A point-cloud scan: uniform samples, the top surface moved down by ``wear(x, y)``, 0.02 mm noise
+    along the true normal, then moved by ``pose`` = (R, t); normals estimated from the points (PCA)."""
+    rng = np.random.default_rng(seed)
+    pts, face = trimesh.sample.sample_surface(seen, n, seed=seed)
+    normals = seen.face_normals[face]
+    pts = np.array(pts)
+    if wear is not None:
+        up = normals[:, 2] > 0.0
+        pts[up, 2] -= wear(pts[up, 0], pts[up, 1])
+    pts += rng.normal(0.0, NOISE_MM, len(pts))[:, None] * normals
+    if pose is not None:
+        pts = pts @ pose[0].T + pose[1]
+    return ScanData.from_points(pts)
+
+
+@pytest.fixture(scope="module")
+def before(seen):
+    return scan(seen, 1)
+
+
+@pytest.fixture(scope="module")
+def after_worn(seen):
+    return scan(seen, 2, wear=dimple, pose=(R_TRUE, T_TRUE))
+
+
+@pytest.fixture(scope="module")
+def alignment(before, after_worn):
+    return align_scans(before, after_worn)
+
+
+def pose_errors(R, t):
+    """Rotation angle [deg] and translation [mm] left of ``(R, t)`` composed with the true misalignment."""
+    return rotation_angle_deg(R @ R_TRUE), float(np.linalg.norm(R @ T_TRUE + t))
+
+
+def test_icp_removes_known_misalignment(seen, before):
+    """Recover 3 deg and 1.1 mm between two independent noisy scans to 0.02 deg and 0.01 mm."""
+    moving = scan(seen, 3, pose=(R_TRUE, T_TRUE), n=30_000)
+    R, t, info = icp(moving.points, before.points, before.normals)
+    assert info.converged
+    angle, shift = pose_errors(R, t)
+    assert angle < 0.02 and shift < 0.01
+    # the residual is the two scans' noise: sqrt(2) x 0.02 mm, trimmed to the best 90 %
+    assert 0.6 * np.sqrt(2) * NOISE_MM < info.rms_mm < 1.1 * np.sqrt(2) * NOISE_MM
+
+
+def test_icp_holds_fixed_dofs(before):
+    """On the flat plateau solve only (rx, ry, tz): remove a 0.3 mm lift, keep a 0.5 mm shift along x."""
+    plateau = default_reference_mask(before.points, before.normals)
+    fixed_p, fixed_n = before.points[plateau], before.normals[plateau]
+    moving = fixed_p[::2] + [0.5, 0.0, 0.3]
+    R, t, info = icp(moving, fixed_p, fixed_n, dofs=("rx", "ry", "tz"), center=fixed_p.mean(axis=0))
+    assert info.converged
+    assert t[2] == pytest.approx(-0.3, abs=0.003)
+    assert abs(t[0]) < 0.003 and abs(t[1]) < 0.003  # a full ICP would slide back by -0.5 mm if it could
+    assert rotation_angle_deg(R) < 0.05  # 0.05 deg over the 30 mm plateau: 0.026 mm at its ends
+
+
+def test_align_scans_removes_misalignment(alignment):
+    """Bring the worn, misaligned after-scan back onto the before-scan to 0.02 deg and 0.01 mm."""
+    angle, shift = pose_errors(alignment.rotation, alignment.translation_mm)
+    assert angle < 0.02 and shift < 0.01
+    # the plateau residual estimates the scanner noise: sqrt(2) x 0.02 mm for the pair, 0.02 mm per scan
+    assert scan_noise_estimate(alignment, per_scan=True) == pytest.approx(NOISE_MM, rel=0.2)
+    assert alignment.reference_points > 500
+
+
+def test_plateau_step_is_not_fooled_by_the_dimple(seen, before, alignment):
+    """Align the same after-scan with and without the dimple to the same pose (0.002 mm, 0.005 deg)."""
+    unworn = align_scans(before, scan(seen, 2, pose=(R_TRUE, T_TRUE)))
+    assert rotation_angle_deg(alignment.rotation @ unworn.rotation.T) < 0.005
+    assert np.linalg.norm(alignment.translation_mm - unworn.translation_mm) < 0.002
+
+
+def test_deviation_map_recovers_the_dimple(implant, before, after_worn, alignment):
+    """Recover the 0.1 mm dimple: correlation > 0.9, peak within 0.01 mm and 2 mm, plateau 0 +- 0.005 mm."""
+    nodes = implant.inlay.points
+    dev = deviation_map(before, alignment.apply(after_worn), nodes[:, :2], **HEIGHT)
+    truth = dimple(nodes[:, 0], nodes[:, 1])
+    # the outer 1 mm of the articulating surface borders the rim edge, where a point cloud's normals are
+    # smoothed across the edge: not measured here
+    inner = implant.inlay.edge_distance >= 1.0
+    assert np.all(np.isfinite(dev[inner]))
+    assert np.corrcoef(dev[inner], truth[inner])[0, 1] > 0.9
+    assert np.sqrt(np.mean((dev[inner] - truth[inner]) ** 2)) < 0.012
+    centre = np.hypot(nodes[:, 0] - CENTRE_MM[0], nodes[:, 1] - CENTRE_MM[1]) < 2.0
+    assert np.mean(dev[centre]) == pytest.approx(np.mean(truth[centre]), abs=0.01)
+    i = int(np.argmax(np.where(inner, dev, -np.inf)))
+    assert np.hypot(nodes[i, 0] - CENTRE_MM[0], nodes[i, 1] - CENTRE_MM[1]) < 2 * SIGMA_MM
+    plateau = default_reference_mask(nodes, implant.inlay.normals)
+    assert abs(np.mean(dev[plateau])) < 0.005
+
+
+def test_surface_height_of_the_model_mesh_is_exact(implant):
+    """Ray-cast the closed model mesh at its own articulating nodes and get their heights to 1e-6 mm."""
+    model = ScanData.from_mesh(implant.inlay_mesh)
+    nodes = implant.inlay.points
+    z = surface_height(model, nodes[:, :2])
+    inner = implant.inlay.edge_distance > 0.5
+    np.testing.assert_allclose(z[inner], nodes[inner, 2], atol=1e-6)
+    assert np.all(np.isnan(surface_height(model, np.array([[100.0, 0.0]]))))
+
+
+@pytest.mark.parametrize("local_fit", ["plane", "tangent"])
+def test_surface_height_is_unbiased_on_a_sparse_one_sided_slope(local_fit):
+    """Get z = 0.5 x at the node from three points on one side of it (the plain mean is 0.17 mm off)."""
+    rng = np.random.default_rng(0)
+    pts = np.column_stack([rng.uniform(-3, 3, 400), rng.uniform(-3, 3, 400)])
+    pts = pts[(np.hypot(*pts.T) > 0.75) | (pts[:, 0] > 0.2)]  # near the node, only points at x > 0.2
+    pts = np.column_stack([pts, 0.5 * pts[:, 0]])
+    normal = np.array([-0.5, 0.0, 1.0]) / np.sqrt(1.25)
+    s = ScanData(pts, np.tile(normal, (len(pts), 1)))
+    node = np.array([[0.0, 0.0]])
+    assert surface_height(s, node, local_fit=local_fit)[0] == pytest.approx(0.0, abs=1e-9)
+    assert surface_height(s, node, local_fit="mean")[0] > 0.1

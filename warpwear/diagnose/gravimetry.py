@@ -1,0 +1,244 @@
+"""Gravimetric wear as ISO 14243-2 and the reference paper evaluate it.
+
+Units: masses in mg, volumes in mm^3, density in g/cm^3 (= mg/mm^3, so 1 mg at 1 g/cm^3 is 1 mm^3),
+cycles as plain counts, wear rates in mm^3 per million cycles (``_per_Mc``).
+
+Fluid-uptake correction with the loaded soak controls: for wear specimen ``w`` at time ``t``,
+
+    loss_w(t) = -[(m_w(t) - m_w(0)) - mean_s (m_s(t) - m_s(0))]        [mg]
+    V_w(t)    = loss_w(t) / density                                     [mm^3]
+
+The wear rate is the slope of the least-squares line of volume on cycles over 0.5 to 5 million cycles
+(inclusive), per specimen and pooled over the specimens (all (cycles, volume) pairs of all wear
+specimens in one regression), with the two-sided 95 % confidence interval of the pooled slope from
+Student's t with n - 2 degrees of freedom.
+
+Uncertainty of the mean volume at time t (reported in its two parts and combined):
+
+* balance: every weighing has standard deviation ``balance_mg`` (sigma), independent. A difference
+  m(t) - m(0) has variance 2 sigma^2 (0 at t = 0, where it is identically zero). The soak mean over
+  n_s controls has variance 2 sigma^2 / n_s and is common to all wear specimens, so the mean loss over
+  n_w wear specimens, mean_w(d_w) - mean_s(d_s), has variance 2 sigma^2 (1/n_w + 1/n_s); its square root
+  divided by the density is ``mean_volume_balance_std_mm3`` (one specimen: variance 2 sigma^2 (1 + 1/n_s),
+  ``volume_balance_std_mm3``).
+* specimen scatter: the sample standard deviation (ddof = 1) of the n_w specimen volumes divided by
+  sqrt(n_w), ``mean_volume_scatter_std_mm3`` (0 for a single specimen).
+* combined: ``mean_volume_std_mm3 = sqrt(balance^2 + scatter^2)``. The scatter already contains the
+  balance noise of the wear specimens' own weighings, so the sum counts it twice: it is a slightly
+  conservative estimate, kept this simple on purpose.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from scipy import stats
+
+from ..errors import BundleError
+from .bundle import REGRESSION_START_CYCLES, GravimetryTable
+
+__all__ = [
+    "REGRESSION_END_CYCLES",
+    "WearRateFit",
+    "GravimetryResult",
+    "fit_wear_rate",
+    "process_gravimetry",
+    "process_bundle_gravimetry",
+]
+
+#: End of the wear-rate regression window [cycles] (the paper: 0.5 to 5 million cycles).
+REGRESSION_END_CYCLES = 5.0e6
+
+
+@dataclass(frozen=True)
+class WearRateFit:
+    """Least-squares line ``volume = intercept + rate * cycles / 1e6`` over a window of cycles."""
+
+    wear_rate_mm3_per_Mc: float
+    """Slope [mm^3 per million cycles]."""
+    wear_rate_std_mm3_per_Mc: float
+    """Standard error of the slope [mm^3 per million cycles] (0 for a perfect line)."""
+    wear_rate_ci95_mm3_per_Mc: tuple[float, float]
+    """Two-sided 95 % confidence interval of the slope (Student's t, n - 2 dof) [mm^3 per million cycles]."""
+    intercept_mm3: float
+    """Volume of the line at 0 cycles [mm^3]."""
+    r_squared: float
+    """Coefficient of determination (1 for a perfect line)."""
+    n_points: int
+    """Number of (cycles, volume) pairs in the regression."""
+    window_cycles: tuple[float, float]
+    """Regression window, inclusive [cycles]."""
+
+
+def fit_wear_rate(
+    cycles: np.ndarray,
+    volume_mm3: np.ndarray,
+    *,
+    start_cycles: float = REGRESSION_START_CYCLES,
+    end_cycles: float = REGRESSION_END_CYCLES,
+) -> WearRateFit:
+    """Fit volume [mm^3] against cycles over ``start_cycles <= cycles <= end_cycles``.
+
+    ``cycles`` and ``volume_mm3`` are paired arrays of any (equal) shape; several specimens are pooled by
+    passing their pairs together (e.g. shape (n_specimens, M)). Needs at least 3 pairs in the window.
+    """
+    c = np.asarray(cycles, dtype=np.float64)
+    v = np.asarray(volume_mm3, dtype=np.float64)
+    if c.shape != v.shape:
+        c = np.broadcast_to(c, v.shape)
+    c, v = c.ravel(), v.ravel()
+    keep = (c >= start_cycles) & (c <= end_cycles)
+    x, y = c[keep] / 1e6, v[keep]
+    if not np.all(np.isfinite(y)):
+        raise BundleError(f"the wear-rate regression over {start_cycles:g}..{end_cycles:g} cycles got NaN volumes")
+    n = int(x.size)
+    if n < 3 or np.ptp(x) == 0:
+        raise BundleError(
+            f"the wear-rate regression over {start_cycles:g}..{end_cycles:g} cycles needs at least 3 points at 2 "
+            f"or more times, got {n}; measure more often or widen the window"
+        )
+    xm, ym = x.mean(), y.mean()
+    sxx = float(np.sum((x - xm) ** 2))
+    sxy = float(np.sum((x - xm) * (y - ym)))
+    syy = float(np.sum((y - ym) ** 2))
+    slope = sxy / sxx
+    intercept = float(ym - slope * xm)
+    ssr = float(np.sum((y - intercept - slope * x) ** 2))
+    se = math.sqrt(ssr / (n - 2) / sxx)
+    half = float(stats.t.ppf(0.975, n - 2)) * se
+    r2 = 1.0 - ssr / syy if syy > 0 else 1.0
+    return WearRateFit(
+        wear_rate_mm3_per_Mc=slope,
+        wear_rate_std_mm3_per_Mc=se,
+        wear_rate_ci95_mm3_per_Mc=(slope - half, slope + half),
+        intercept_mm3=intercept,
+        r_squared=r2,
+        n_points=n,
+        window_cycles=(float(start_cycles), float(end_cycles)),
+    )
+
+
+@dataclass(frozen=True, eq=False)
+class GravimetryResult:
+    """Fluid-uptake-corrected gravimetric wear volumes and wear rates (see the module docstring)."""
+
+    cycles: np.ndarray
+    """Times of the weighings [cycles], shape (M,)."""
+    wear_specimens: tuple[str, ...]
+    soak_controls: tuple[str, ...]
+    density_g_per_cm3: float
+    balance_mg: float
+    """Standard deviation of one weighing [mg] used for the uncertainties."""
+    mass_change_mg: dict[str, np.ndarray]
+    """Specimen (wear and soak) -> m(t) - m(0) [mg], shape (M,)."""
+    soak_uptake_mg: np.ndarray
+    """Mean mass gain of the soak controls (fluid uptake) [mg], shape (M,)."""
+    soak_uptake_std_mg: np.ndarray
+    """Balance standard uncertainty of ``soak_uptake_mg`` [mg], shape (M,)."""
+    mass_loss_mg: dict[str, np.ndarray]
+    """Wear specimen -> corrected mass loss [mg], shape (M,)."""
+    volumes_mm3: dict[str, np.ndarray]
+    """Wear specimen -> corrected wear volume [mm^3], shape (M,)."""
+    volume_balance_std_mm3: np.ndarray
+    """Balance standard uncertainty of one specimen's volume [mm^3], shape (M,)."""
+    mean_volume_mm3: np.ndarray
+    """Mean wear volume over the wear specimens [mm^3], shape (M,)."""
+    mean_volume_balance_std_mm3: np.ndarray
+    """Balance part of the standard uncertainty of ``mean_volume_mm3`` [mm^3], shape (M,)."""
+    mean_volume_scatter_std_mm3: np.ndarray
+    """Specimen-scatter part (std / sqrt(n)) of the uncertainty of ``mean_volume_mm3`` [mm^3], shape (M,)."""
+    mean_volume_std_mm3: np.ndarray
+    """Combined standard uncertainty of ``mean_volume_mm3`` [mm^3], shape (M,)."""
+    specimen_fits: dict[str, WearRateFit]
+    """Wear specimen -> its own regression."""
+    pooled_fit: WearRateFit
+    """Regression of all specimens' volumes together."""
+    wear_rate_mm3_per_Mc: float
+    """Pooled wear rate [mm^3 per million cycles]."""
+    wear_rate_ci95_mm3_per_Mc: tuple[float, float]
+    """95 % confidence interval of the pooled wear rate [mm^3 per million cycles]."""
+    specimen_wear_rates_mm3_per_Mc: dict[str, float]
+    """Wear specimen -> its wear rate [mm^3 per million cycles]."""
+
+    def summary(self) -> dict[str, Any]:
+        """The headline numbers as a JSON-ready dictionary (units in the keys)."""
+        return {
+            "wear_rate_mm3_per_Mc": self.wear_rate_mm3_per_Mc,
+            "wear_rate_ci95_mm3_per_Mc": list(self.wear_rate_ci95_mm3_per_Mc),
+            "intercept_mm3": self.pooled_fit.intercept_mm3,
+            "r_squared": self.pooled_fit.r_squared,
+            "specimen_wear_rates_mm3_per_Mc": dict(self.specimen_wear_rates_mm3_per_Mc),
+            "final_mean_volume_mm3": float(self.mean_volume_mm3[-1]),
+            "final_mean_volume_std_mm3": float(self.mean_volume_std_mm3[-1]),
+            "final_soak_uptake_mg": float(self.soak_uptake_mg[-1]),
+        }
+
+
+def process_gravimetry(
+    table: GravimetryTable,
+    density_g_per_cm3: float,
+    balance_mg: float,
+    *,
+    regression_start_cycles: float = REGRESSION_START_CYCLES,
+    regression_end_cycles: float = REGRESSION_END_CYCLES,
+) -> GravimetryResult:
+    """Correct the weighings for fluid uptake, convert to volume and fit the wear rates.
+
+    ``density_g_per_cm3`` [g/cm^3] converts mg to mm^3; ``balance_mg`` [mg] is the standard deviation of
+    one weighing. The regression window is inclusive [cycles]. See the module docstring for the formulas.
+    """
+    rho = float(density_g_per_cm3)
+    sigma = float(balance_mg)
+    if not (math.isfinite(rho) and rho > 0):
+        raise BundleError(f"density_g_per_cm3 = {density_g_per_cm3!r} must be > 0 [g/cm^3]")
+    if not (math.isfinite(sigma) and sigma >= 0):
+        raise BundleError(f"balance_mg = {balance_mg!r} must be >= 0 [mg]")
+    cycles = np.asarray(table.cycles, dtype=np.float64)
+    change = {s: table.masses_mg[s] - table.masses_mg[s][0] for s in table.specimens}
+    n_w, n_s = len(table.wear_specimens), len(table.soak_controls)
+    uptake = np.mean([change[s] for s in table.soak_controls], axis=0)
+    loss = {w: -(change[w] - uptake) for w in table.wear_specimens}
+    volumes = {w: loss[w] / rho for w in table.wear_specimens}
+    stack = np.array([volumes[w] for w in table.wear_specimens])  # (n_w, M)
+    mean = stack.mean(axis=0)
+    after_start = (cycles > 0).astype(np.float64)  # a difference from the reference weighing is exact at t = 0
+    soak_std = sigma * np.sqrt(2.0 / n_s) * after_start
+    vol_bal = sigma * np.sqrt(2.0 * (1.0 + 1.0 / n_s)) / rho * after_start
+    mean_bal = sigma * np.sqrt(2.0 * (1.0 / n_w + 1.0 / n_s)) / rho * after_start
+    scatter = stack.std(axis=0, ddof=1) / np.sqrt(n_w) if n_w > 1 else np.zeros_like(mean)
+    combined = np.hypot(mean_bal, scatter)
+    kw = dict(start_cycles=regression_start_cycles, end_cycles=regression_end_cycles)
+    fits = {w: fit_wear_rate(cycles, volumes[w], **kw) for w in table.wear_specimens}
+    pooled = fit_wear_rate(np.broadcast_to(cycles, stack.shape), stack, **kw)
+    return GravimetryResult(
+        cycles=cycles,
+        wear_specimens=tuple(table.wear_specimens),
+        soak_controls=tuple(table.soak_controls),
+        density_g_per_cm3=rho,
+        balance_mg=sigma,
+        mass_change_mg=change,
+        soak_uptake_mg=uptake,
+        soak_uptake_std_mg=soak_std,
+        mass_loss_mg=loss,
+        volumes_mm3=volumes,
+        volume_balance_std_mm3=vol_bal,
+        mean_volume_mm3=mean,
+        mean_volume_balance_std_mm3=mean_bal,
+        mean_volume_scatter_std_mm3=scatter,
+        mean_volume_std_mm3=combined,
+        specimen_fits=fits,
+        pooled_fit=pooled,
+        wear_rate_mm3_per_Mc=pooled.wear_rate_mm3_per_Mc,
+        wear_rate_ci95_mm3_per_Mc=pooled.wear_rate_ci95_mm3_per_Mc,
+        specimen_wear_rates_mm3_per_Mc={w: f.wear_rate_mm3_per_Mc for w, f in fits.items()},
+    )
+
+
+def process_bundle_gravimetry(bundle, **kwargs: Any) -> GravimetryResult:
+    """:func:`process_gravimetry` of a loaded bundle with its density and balance uncertainty."""
+    return process_gravimetry(
+        bundle.gravimetry, bundle.test.density_g_per_cm3, bundle.uncertainty.balance_mg, **kwargs
+    )

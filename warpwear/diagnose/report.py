@@ -1,0 +1,219 @@
+"""The diagnosis report: ``report.md`` (Markdown with figures), ``diagnosis.json`` and the figures, written
+whole or not at all (:func:`~warpwear.io.files.result_folder`).
+
+Units: mm, N, s, deg; wear rates in mm^3 per million cycles.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from ..io.files import atomic_write_text, result_folder, write_json
+
+__all__ = ["write_report", "report_markdown"]
+
+
+def _fmt(v, digits=3):
+    return "-" if v is None or (isinstance(v, float) and not np.isfinite(v)) else f"{v:.{digits}g}"
+
+
+def report_markdown(d) -> str:
+    """The Markdown text of a :class:`~warpwear.diagnose.engine.Diagnosis`."""
+    s = d.summary()
+    L = [f"# Diagnosis of {d.bundle_name}", ""]
+    if d.synthetic:
+        L += ["*Synthetic bundle: the data were made by a model (a virtual bench test), not measured.*", ""]
+    verdict = d.verdict if d.named is None else f"named: **{d.named}** ({d.best.cause.title})"
+    L += [f"**Verdict: {verdict}.**", ""]
+    for n in d.notes:
+        L.append(f"- {n}")
+    if d.best is not None and d.named:
+        L += [
+            "",
+            f"Extension: {d.best.cause.extension}; fitted {d.best.cause.describe(d.best.x, d.best.std)}.",
+            "",
+        ]
+    L += ["## What the nominal model gets wrong", ""]
+    L += [
+        "Each measure against its uncertainty (chi-square of the standardised differences, p-value: the "
+        "chance of a chi-square this large from the measurement noise alone).",
+        "",
+    ]
+    L += ["| measure | chi2 | n | p-value |", "|---|---:|---:|---:|"]
+    for m, (c, n) in d.nominal_chi2.items():
+        L.append(f"| {m} | {c:.1f} | {n} | {d.nominal_p[m]:.2g} |")
+    L += [
+        "",
+        "| kinematics | RMS difference | peak difference | measured range | model range | uncertainty |",
+        "|---|---:|---:|---:|---:|---:|",
+    ]
+    for dof, k in s["nominal"]["compare"]["kinematics"].items():
+        label = f"{dof} [{k['unit']}]" + (" (commanded)" if k.get("commanded") else "")
+        L.append(
+            f"| {label} | {k['rms']:.3f} | {k['peak']:.3f} | {k['range_measured']:.2f} | "
+            f"{k['range_model']:.2f} | {_fmt(k['uncertainty'])} |"
+        )
+    g = s["nominal"]["compare"]["gravimetry"]
+    lo, hi = g["measured_ci95_mm3_per_Mc"]
+    L += [
+        "",
+        f"Gravimetric wear rate (regression 0.5 to 5 million cycles, fluid-uptake corrected): measured "
+        f"{g['measured_mm3_per_Mc']:.2f} mm^3/Mc (95 % CI {lo:.2f} to {hi:.2f}; specimens "
+        + ", ".join(f"{k} {v:.2f}" for k, v in g["specimens_mm3_per_Mc"].items())
+        + f"), model {g['model_mm3_per_Mc']:.2f} mm^3/Mc ({g['ratio_model_to_measured']:.2f} times the measured).",
+    ]
+    L += [
+        "",
+        "| deviation map | RMS difference [mm] | correlation | max measured [mm] | max model [mm] | "
+        "medial centroid shift AP / ML [mm] | lateral centroid shift AP / ML [mm] | held out |",
+        "|---|---:|---:|---:|---:|---:|---:|---|",
+    ]
+    for spec, m in s["nominal"]["compare"]["deviation map"].items():
+        L.append(
+            f"| {spec} | {m['rms_difference_mm']:.4f} | {_fmt(m['correlation'])} | {m['max_measured_mm']:.3f} | "
+            f"{m['max_model_mm']:.3f} | {_fmt(m.get('medial_centroid_shift_ap_mm'))} / "
+            f"{_fmt(m.get('medial_centroid_shift_ml_mm'))} | {_fmt(m.get('lateral_centroid_shift_ap_mm'))} / "
+            f"{_fmt(m.get('lateral_centroid_shift_ml_mm'))} | {'yes' if m['held_out'] else ''} |"
+        )
+    L += [
+        "",
+        "Gravimetry weighs wear but not creep; a scan sees wear plus creep; the kinematic traces see the "
+        "motion. ![kinematics](kinematics.png) ![gravimetry](gravimetry.png)",
+        "",
+    ]
+    L += [
+        "## Candidate causes, ranked by the evidence",
+        "",
+        "BIC = chi2 + k ln n over the fitted measures (k parameters, n values); a cause is named only if it "
+        f"lowers the nominal BIC ({d.nominal_bic:.1f}) by 10 or more and leaves every fitted measure within "
+        "its uncertainty.",
+        "",
+        "| rank | cause | fitted parameters | delta BIC | L-BFGS-B evaluations |",
+        "|---:|---|---|---:|---:|",
+    ]
+    for i, f in enumerate(d.ranking):
+        if f.skipped:
+            L.append(f"| - | {f.cause.name} | not fitted: {f.skipped} | - | - |")
+            continue
+        L.append(
+            f"| {i + 1} | {f.cause.name} | {f.cause.describe(f.x, f.std)} | {f.delta_bic:.1f} | {f.evaluations} |"
+        )
+    L += ["", "![ranking](ranking.png)", ""]
+    if d.extended is not None:
+        L += [
+            "## The extended model: error before and after",
+            "",
+            f"The best candidate ({d.best.cause.name}) applied and the whole test re-run (every wear step).",
+            "",
+            "| measure | nominal chi2 | extended chi2 | n | used in the fit |",
+            "|---|---:|---:|---:|---|",
+        ]
+        for m, (c, n) in d.nominal_chi2.items():
+            L.append(f"| {m} | {c:.1f} | {d.extended_chi2[m][0]:.1f} | {n} | yes |")
+        for m, (c, n) in d.held_out_nominal_chi2.items():
+            e = d.held_out_extended_chi2.get(m, (float("nan"), n))[0]
+            L.append(f"| {m} (held out) | {c:.1f} | {e:.1f} | {n} | **no** |")
+        ge = s["extended"]["compare"]["gravimetry"]
+        L += [
+            "",
+            f"Wear rate: nominal {g['model_mm3_per_Mc']:.2f}, extended {ge['model_mm3_per_Mc']:.2f}, measured "
+            f"{g['measured_mm3_per_Mc']:.2f} mm^3/Mc (within the 95 % CI: {'yes' if ge['within_ci95'] else 'no'}).",
+            "",
+            "![maps](maps.png)",
+            "",
+        ]
+    L += [
+        "## How this was done",
+        "",
+        "The nominal model is warpwear's wear simulation of the bundle's configuration for the test's cycles. "
+        "Each cause is fitted with scipy's L-BFGS-B on JAX gradients of a one-cycle surrogate (the cause's "
+        "change to a cycle added to the nominal run); the best is refitted around its exact re-run. Held out "
+        f"of every fit: specimen {d.measurements.held_out_specimen} (gravimetry and scan) and measurement "
+        f"interval {d.measurements.held_out_interval} of the kinematics.",
+        "",
+    ]
+    return "\n".join(L)
+
+
+def _figures(d, folder: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from ..io import save_figure
+
+    m = d.measurements
+    fig, axs = plt.subplots(1, 2, figsize=(10, 3.6))
+    for ax, key, unit in ((axs[0], "ap", "mm"), (axs[1], "ie", "deg")):
+        meas = m.ap_mm if key == "ap" else m.ie_deg
+        ax.plot(m.percent, meas, "k.", ms=3, label="measured")
+        ax.plot(m.percent, getattr(d.nominal, f"{key}_{'mm' if key == 'ap' else 'deg'}"), label="nominal model")
+        if d.extended is not None:
+            ax.plot(m.percent, getattr(d.extended, f"{key}_{'mm' if key == 'ap' else 'deg'}"), label="extended")
+        ax.set_xlabel("% of cycle")
+        ax.set_ylabel(f"{key.upper()} [{unit}]")
+    axs[0].legend(fontsize=8)
+    save_figure(fig, folder / "kinematics.png")
+
+    g = m.gravimetry
+    fig, ax = plt.subplots(figsize=(5, 3.6))
+    for s in g.wear_specimens:
+        ax.plot(g.cycles / 1e6, g.volumes_mm3[s], "o", ms=4, label=f"{s} (measured)")
+    model = d.model
+    ax.plot(model.weigh_cycles / 1e6, d.nominal.volumes_mm3, "-", label="nominal model")
+    if d.extended is not None and d.extended.volumes_mm3 is not None:
+        bias = d.extended.wear_rate_mm3_per_Mc - _slope(model.weigh_cycles, d.extended.volumes_mm3)
+        ax.plot(
+            model.weigh_cycles / 1e6,
+            d.extended.volumes_mm3 + bias * model.weigh_cycles / 1e6,
+            "--",
+            label="extended",
+        )
+    ax.set_xlabel("million cycles")
+    ax.set_ylabel("wear volume [mm^3]")
+    ax.legend(fontsize=7)
+    save_figure(fig, folder / "gravimetry.png")
+
+    fig, ax = plt.subplots(figsize=(6, 0.4 * len(d.ranking) + 1.2))
+    ok = [f for f in d.ranking if np.isfinite(f.delta_bic)]
+    ax.barh([f.cause.name for f in ok][::-1], [-f.delta_bic for f in ok][::-1])
+    ax.set_xscale("symlog")
+    ax.axvline(10, color="k", lw=0.8)
+    ax.set_xlabel("evidence: BIC reduction against the nominal model")
+    save_figure(fig, folder / "ranking.png")
+
+    if m.maps:
+        xy = model.nodes_xy
+        spec = next(iter(m.maps))
+        panels = [("measured " + spec, m.maps[spec]), ("nominal model", np.asarray(d.nominal.deviation_mm))]
+        if d.extended is not None:
+            panels.append(("extended model", np.asarray(d.extended.deviation_mm)))
+        vmax = max(np.nanmax(p) for _, p in panels)
+        fig, axs = plt.subplots(1, len(panels), figsize=(4 * len(panels), 4))
+        for ax, (title, v) in zip(np.atleast_1d(axs), panels, strict=True):
+            ok = np.isfinite(v) & model.articulating_mask
+            sc = ax.scatter(xy[ok, 1], xy[ok, 0], c=v[ok], s=4, vmin=0, vmax=vmax, cmap="viridis")
+            ax.set_title(title, fontsize=9)
+            ax.set_aspect("equal")
+            ax.set_xlabel("ML [mm] (left +)")
+            ax.set_ylabel("AP [mm] (anterior +)")
+        fig.colorbar(sc, ax=axs, label="axial deviation, wear + creep [mm]")
+        save_figure(fig, folder / "maps.png")
+
+
+def _slope(c, v):
+    from .model import _regression_slope
+
+    return float(_regression_slope(c, np.asarray(v)))
+
+
+def write_report(d, out) -> Path:
+    """Write ``report.md``, ``diagnosis.json`` and the figures to ``out`` (whole or not at all)."""
+    with result_folder(out) as tmp:
+        _figures(d, tmp)
+        write_json(tmp / "diagnosis.json", d.summary())
+        atomic_write_text(tmp / "report.md", report_markdown(d))
+    return Path(out)
