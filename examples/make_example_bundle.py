@@ -4,7 +4,7 @@ A virtual knee-simulator test of the built-in implant under ISO 14243-1 force co
 at 1 Hz, three wear specimens and two loaded soak controls, in which the bench's AP and IE motion is
 smaller than the force-controlled model's (factors 0.55 and 0.6), as the reference paper found on its
 simulator. The model mesh is the coarse study mesh (inlay 1.8 mm, femur 1.0 mm, 40 increments) so that
-``warpwear diagnose`` on it takes about a minute on a laptop.
+``warpwear diagnose`` on it takes two to four minutes on a two-core CPU.
 
     python examples/make_example_bundle.py [FOLDER]
 """

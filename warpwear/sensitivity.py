@@ -131,22 +131,10 @@ def sensitivity(
     out = SensitivityResult(problem=prob, theta=theta, cycle_volume_mm3=float(val), cycle_gradient=grad)
     out.seconds["cycle"] = time.perf_counter() - t0
     if wear_loop:
-        import dataclasses
-
-        from .wear.simulate import WearSimulation
+        from .diff.wearloop import simulation_for
 
         t1 = time.perf_counter()
-        run = config.run if cycles is None else dataclasses.replace(config.run, cycles=float(cycles))
-        sim = WearSimulation(
-            prob.implant,
-            prob.bc0,
-            contact=config.contact,
-            solver=config.solver,
-            wear=config.wear,
-            creep=config.creep,
-            run=run,
-            device=prob.device,
-        )
+        sim = simulation_for(prob, cycles=cycles)
         res = sim.run()
         steps = [(h.cycles_start, h.cycles) for h in res.state.history]
         v, g = jax.value_and_grad(lambda th: replay_wear(prob, th, steps, sim.frequency_Hz)["wear_volume_mm3"])(

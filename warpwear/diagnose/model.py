@@ -226,7 +226,7 @@ class TestModel:
         self, config, *, test_cycles: float, weigh_cycles, frequency_Hz: float, device: str | None = None
     ):
         from ..diff import CycleProblem
-        from ..wear.simulate import WearSimulation
+        from ..diff.wearloop import simulation_for
 
         self.config = config
         self.implant = config.implant.build()
@@ -243,17 +243,7 @@ class TestModel:
         # (a scan's surface height is unreliable within about 1 mm of the rim, where its normals mix the top
         # surface with the side wall)
         self.articulating_mask = (np.asarray(inlay.normals[:, 2]) > 0.5) & (np.asarray(inlay.edge_distance) > 1.5)
-        run = dataclasses.replace(config.run, cycles=self.test_cycles, frequency_Hz=self.frequency_Hz)
-        sim = WearSimulation(
-            self.implant,
-            nominal.bc0,
-            contact=config.contact,
-            solver=config.solver,
-            wear=config.wear,
-            creep=config.creep,
-            run=run,
-            device=nominal.device,
-        )
+        sim = simulation_for(nominal, cycles=self.test_cycles, frequency_Hz=self.frequency_Hz)
         res = sim.run(progress=False)
         self.steps = [(h.cycles_start, h.cycles) for h in res.state.history]
         self.theta0 = {"commanded": nominal.default_parameters()}

@@ -25,8 +25,8 @@ def report_markdown(d) -> str:
     L = [f"# Diagnosis of {d.bundle_name}", ""]
     if d.synthetic:
         L += ["*Synthetic bundle: the data were made by a model (a virtual bench test), not measured.*", ""]
-    verdict = d.verdict if d.named is None else f"named: **{d.named}** ({d.best.cause.title})"
-    L += [f"**Verdict: {verdict}.**", ""]
+    verdict = d.verdict if d.named is None else f"named: `{d.named}` ({d.best.cause.title})"
+    L += [f"**Verdict**: {verdict}.", ""]
     for n in d.notes:
         L.append(f"- {n}")
     if d.best is not None and d.named:
