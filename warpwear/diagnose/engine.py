@@ -153,9 +153,15 @@ def region_chi_square(
 
 
 def _significant(chi: dict, opts: DiagnoseOptions, k: int = 0) -> list[str]:
-    """The regions whose chi-square exceeds the noise at the significance level (Bonferroni over regions)."""
+    """The regions whose chi-square exceeds the noise at the significance level (Bonferroni over regions)
+    by a material amount (mean square above ``1 + material_excess``: a misfit of a few per cent of the
+    variance over hundreds of values is significant but is the model's discretisation, not a cause)."""
     p = _p_values(chi, k)
-    return [m for m, v in p.items() if v < opts.significance / max(len(p), 1)]
+    return [
+        m
+        for m, v in p.items()
+        if v < opts.significance / max(len(p), 1) and chi[m][0] / max(chi[m][1], 1) > 1.0 + opts.material_excess
+    ]
 
 
 # --------------------------------------------------------------------------------------------------
@@ -321,14 +327,18 @@ def _fit(
     u0 = np.zeros(len(nom)) if x0 is None else (np.asarray(x0) - nom) / typ
     if x0 is None:  # every fit of a cause starts from the nominal model's solution (a refit, from its own)
         model.problem(cause.drive)._last_poses = model.nominal_poses(cause.drive)
-    try:
-        scale = max(float(loss(jnp.asarray(u0))), 1.0)
-    except Exception as err:
-        if not _is_model_failure(err):
-            raise
-        raise _FitFailed(
-            f"the model cannot run {cause.name} at its start {cause.describe(nom + u0 * typ)}"
-        ) from err
+    scale = None
+    for start in ("current", "nominal"):
+        if start == "nominal":  # the warm start at hand led the solve astray: start from the nominal solution
+            model.problem(cause.drive)._last_poses = model.nominal_poses(cause.drive)
+        try:
+            scale = max(float(loss(jnp.asarray(u0))), 1.0)
+            break
+        except Exception as err:
+            if not _is_model_failure(err):
+                raise
+    if scale is None:
+        raise _FitFailed(f"the model cannot run {cause.name} at its start {cause.describe(nom + u0 * typ)}")
     vg = jax.value_and_grad(lambda u: loss(u) / scale)
     count = {"n": 1}
 
@@ -518,7 +528,7 @@ def diagnose(
         bundle = load_bundle(bundle)
     opts = options or DiagnoseOptions()
     t0 = time.perf_counter()
-    model = test_model_for(bundle, device=device)
+    model = test_model_for(bundle, device=device).fresh()
     t_model = time.perf_counter() - t0
     meas = measurements_from_bundle(bundle, model)
     tau = _tau(meas, model)
@@ -730,7 +740,19 @@ def _polish(model, meas, opts, tau, fit: CauseFit, n_fit: int, nom_bic: float, n
 
 
 def _rerun(model: TestModel, cause: Cause, x, tau) -> Prediction:
-    """The exact re-run of the extended model (whole wear-step loop) at parameters ``x``."""
+    """The exact re-run of the extended model (whole wear-step loop) at parameters ``x`` (retried from the
+    nominal solution if the warm start at hand leads the solve astray)."""
+    try:
+        return _rerun_once(model, cause, x, tau)
+    except Exception as err:
+        if not _is_model_failure(err):
+            raise
+        model.problem(cause.drive)._last_poses = model.nominal_poses(cause.drive)
+        return _rerun_once(model, cause, x, tau)
+
+
+def _rerun_once(model: TestModel, cause: Cause, x, tau) -> Prediction:
+    """One exact re-run from the warm start at hand."""
     import jax.numpy as jnp
 
     xj = jnp.asarray(np.asarray(x, float))

@@ -44,6 +44,8 @@ class DiagnoseOptions:
     ie_tolerance_deg: float = 0.1
     significance: float = 1e-3
     """A measure departs significantly from the model when its chi-square p-value is below this."""
+    material_excess: float = 0.5
+    """A region misfits only if its mean squared standardised residual also exceeds 1 + this."""
     min_evidence: float = 10.0
     """A cause is named only when it lowers the BIC by at least this much (strong evidence)."""
     max_iterations: int = 20
@@ -350,6 +352,14 @@ class TestModel:
         rate = _regression_slope(self.weigh_cycles, v_at) + bias_mm3_per_Mc
         ap, ie = self._kinematics(first["poses"])
         return Prediction(ap, ie, interval_factors, rate, wear + creep, wear, creep, v_at)
+
+    def fresh(self) -> TestModel:
+        """Forget the solver's warm starts and cached foot points of every drive, so that what follows does
+        not depend on what was solved before (a diagnosis or a synthetic bundle is then reproducible)."""
+        for prob in self.problems.values():
+            prob.model.reset()
+            prob._last_poses = None
+        return self
 
     def nominal_poses(self, drive: str):
         """The solution of the first cycle of a drive at its nominal parameters (a warm start) [mm, rad]."""

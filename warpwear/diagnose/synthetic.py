@@ -104,7 +104,9 @@ def make_bundle(
     rng = rng or np.random.default_rng()
     kin_unc = {"ap_mm": 0.05, "ie_deg": 0.1, "flexion_deg": 0.1, "axial_force_N": 10.0}
     kin_unc.update(kinematics_uncertainty or {})
-    model = model_of_test(config, cycles, WEIGH_CYCLES[WEIGH_CYCLES <= cycles], frequency_Hz, device=device)
+    model = model_of_test(
+        config, cycles, WEIGH_CYCLES[WEIGH_CYCLES <= cycles], frequency_Hz, device=device
+    ).fresh()
     ends = np.linspace(cycles / intervals, cycles, intervals) if intervals else np.zeros(0)
     starts = np.concatenate([[0.0], ends[:-1]])
     tau = ((starts + ends) / 2 - cycles / 2) / 1e6 if intervals else None
