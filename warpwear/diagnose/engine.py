@@ -265,6 +265,12 @@ class CauseFit:
     message: str = ""
     skipped: str | None = None
 
+    @classmethod
+    def not_fitted(cls, cause: Cause, n: int, why: str) -> CauseFit:
+        """A cause that could not be fitted (not applicable, or the model cannot run its start): ranked last."""
+        k = len(cause.parameters)
+        return cls(cause, cause.nominal, np.full(k, np.nan), np.inf, n, np.inf, np.inf, {}, 0, 0.0, skipped=why)
+
     def summary(self) -> dict:
         return {
             "cause": self.cause.name,
@@ -549,41 +555,13 @@ def diagnose(
         why = cause.applicable(bundle)
         k = len(cause.parameters)
         if why:
-            fits.append(
-                CauseFit(
-                    cause,
-                    cause.nominal,
-                    np.full(k, np.nan),
-                    np.inf,
-                    n_fit,
-                    np.inf,
-                    np.inf,
-                    {},
-                    0,
-                    0.0,
-                    skipped=why,
-                )
-            )
+            fits.append(CauseFit.not_fitted(cause, n_fit, why))
             continue
         ts = time.perf_counter()
         try:
             x, std, chi2v, evals, msg = _fit(model, meas, cause, opts, tau)
         except _FitFailed as err:
-            fits.append(
-                CauseFit(
-                    cause,
-                    cause.nominal,
-                    np.full(k, np.nan),
-                    np.inf,
-                    n_fit,
-                    np.inf,
-                    np.inf,
-                    {},
-                    0,
-                    0.0,
-                    skipped=str(err),
-                )
-            )
+            fits.append(CauseFit.not_fitted(cause, n_fit, str(err)))
             continue
         bic = chi2v + k * np.log(n_fit)
         fits.append(

@@ -21,7 +21,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..errors import BundleError
 from ..frame import DOF_INDEX, pose_to_kinematics
 
 __all__ = ["Measurements", "TestModel", "Prediction", "DiagnoseOptions"]
@@ -410,12 +409,4 @@ class TestModel:
             deviation_mm=wear + creep,
             wear_mm=wear,
             creep_mm=creep,
-        )
-
-
-def check_bundle_fits_model(bundle, model: TestModel) -> None:
-    """Refuse a bundle whose commanded test does not match its model (cycles, frequency)."""
-    if bundle.test.cycles < 1e5:
-        raise BundleError(
-            f"{bundle.path}: the test ran {bundle.test.cycles:g} cycles; the diagnosis needs a wear test"
         )
