@@ -269,8 +269,18 @@ def test_an_outlier_weighing_is_flagged_and_left_out(rng):
     m["W2"][6] -= 3.0
     res = process_gravimetry(table(m), DENSITY, balance_mg=0.1)
     assert res.outliers == {"W2": (float(CYCLES[6]),)}
-    assert res.specimen_fits["W2"].wear_rate_mm3_per_Mc == pytest.approx(2.0, abs=0.03)
-    assert res.specimen_fits["W2"].n_points == 9
+    fit = res.specimen_fits["W2"]
+    assert fit.n_points == 9
+    # left out means exactly the line of the other nine weighings ...
+    others = np.delete(np.arange(CYCLES.size), 6)
+    plain = fit_wear_rate(CYCLES[others], res.volumes_mm3["W2"][others])
+    assert fit.wear_rate_mm3_per_Mc == pytest.approx(plain.wear_rate_mm3_per_Mc, abs=1e-12)
+    # ... whose rate is the true 2.0 within its own scatter: one slope standard error is about 0.03 mm^3/Mc
+    # here (0.13 mm^3 per volume over 0.5..5 Mc), so the tolerance follows the fit's CI, not a fixed number
+    lo, hi = fit.wear_rate_ci95_mm3_per_Mc
+    half = (hi - lo) / 2.0
+    assert 0.01 < half < 0.15
+    assert abs(fit.wear_rate_mm3_per_Mc - 2.0) < 2.5 * half  # about 5 standard errors
     flagged = sum(
         bool(process_gravimetry(table(masses(noise_mg=0.1, rng=rng)), DENSITY, balance_mg=0.1).outliers)
         for _ in range(100)

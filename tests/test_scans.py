@@ -165,3 +165,26 @@ def test_surface_height_is_unbiased_on_a_sparse_one_sided_slope(local_fit):
     node = np.array([[0.0, 0.0]])
     assert surface_height(s, node, local_fit=local_fit)[0] == pytest.approx(0.0, abs=1e-9)
     assert surface_height(s, node, local_fit="mean")[0] > 0.1
+
+
+def test_icp_ends_a_pairing_cycle_at_its_best_pose():
+    """A plateau stage recorded from a diagnosis (WARPWEAR_TEST_SEED=490285516: 915 after-scan points on 963
+    before-scan points, rx/ry/tz free, trimmed to 90 %) whose trimmed set flips between two states every
+    iteration, the pose by 0.18 um each time, so the step never fell below the 0.1 um tolerance and the whole
+    diagnosis stopped. The cycle is found, it is converged (its wobble is 1.5 % of the 0.021 mm scatter) and
+    the pose of lower RMS of the two is returned."""
+    from pathlib import Path
+
+    d = np.load(Path(__file__).parent / "data" / "icp_pairing_cycle.npz")
+    args = (d["moving"], d["fixed"], d["normals"])
+    kw = dict(init=(d["R0"], d["t0"]), center=d["center"], dofs=("rx", "ry", "tz"), trim=0.9, max_iterations=200)
+    R, t, info = icp(*args, tol=1e-4, **kw)
+    assert info.converged and info.cycle == 2
+    assert info.step_mm < 0.05 * info.rms_mm
+    # the two states of the cycle: tz = -10.785 um (RMS 20.686 um) and -10.884 um (RMS 20.709 um)
+    assert t[2] == pytest.approx(-0.0107851, abs=2e-7)
+    assert info.rms_mm == pytest.approx(0.0206855, abs=1e-6)
+    # a tighter tolerance ends in the same cycle, not in max_iterations
+    _, t_tight, tight = icp(*args, tol=1e-9, **kw)
+    assert tight.converged and tight.cycle == 2 and tight.iterations < 20
+    np.testing.assert_allclose(t_tight, t, atol=1e-12)

@@ -18,6 +18,12 @@ from .io import ScanAlignmentError
 
 __all__ = ["DOF_NAMES", "ICPInfo", "icp", "rotation_angle_deg"]
 
+#: Pairings remembered to detect a cycle of the ICP iteration (see :func:`icp`).
+CYCLE_MEMORY = 8
+#: A pairing cycle is converged when its largest step is below this fraction of the trimmed RMS [-]
+#: (lead: a twentieth of the scatter; on scanner noise of 0.02 mm a cycle of 1 um).
+CYCLE_RMS_FRACTION = 0.05
+
 #: The rigid degrees of freedom, in the order of ICP's ``dofs`` mask: rotations about x, y, z, translations.
 DOF_NAMES = ("rx", "ry", "rz", "tx", "ty", "tz")
 
@@ -88,6 +94,8 @@ class ICPInfo:
     """Largest displacement of a moving point by the last update [mm]."""
     pairs: int
     """Number of pairs kept after trimming."""
+    cycle: int = 0
+    """Period of the pairing cycle the iteration ended in (0: it converged by its step; see :func:`icp`)."""
 
 
 def icp(
@@ -113,6 +121,14 @@ def icp(
     centre ``c`` (default: the centroid of the fixed points) and the translation ``d`` [mm]; the update
     is applied as an exact rotation. It stops when no moving point moves by more than ``tol`` [mm].
 
+    The pairing is discrete, so near the solution the iteration can fall into a cycle: the trimmed set
+    (or a nearest neighbour) flips between two or more states and the pose with it, by a step that never
+    drops below ``tol``. When a pairing repeats one of the last :data:`CYCLE_MEMORY` iterations, the
+    iteration is periodic from there; it is converged if the largest step of the cycle is below
+    ``max(tol, CYCLE_RMS_FRACTION * rms)`` (the pose wobbles by a small part of the residual scatter,
+    which bounds the alignment far better than the scatter itself), and the cycle's pose of lowest
+    trimmed RMS is returned (``ICPInfo.cycle`` its period). A wider cycle is a failure.
+
     ``dofs`` (6 booleans in the order of :data:`DOF_NAMES`, or names like ``("rx", "ry", "tz")``)
     selects the degrees of freedom solved; the others are held exactly (their columns are left out of
     the least squares; no Tikhonov term is used). With every DOF free on a surface that fixes only some
@@ -133,6 +149,8 @@ def icp(
     converged = False
     step = math.inf
     iterations = 0
+    seen: list[tuple[bytes, np.ndarray, np.ndarray, float, float]] = []  # pairing, pose, rms, step
+    period = 0
     for _ in range(max_iterations):
         iterations += 1
         x = mov @ R.T + t
@@ -140,6 +158,18 @@ def icp(
         n = nrm[idx]
         r = np.einsum("ij,ij->i", x - fix[idx], n)
         sel = np.argpartition(np.abs(r), keep - 1)[:keep] if keep < len(r) else np.arange(len(r))
+        sel = np.sort(sel)
+        pairing = sel.tobytes() + idx[sel].tobytes()
+        rms_now = float(np.sqrt(np.mean(r[sel] ** 2)))
+        # the pairing of the last iteration again is a Gauss-Newton step on the same pairs, not a cycle
+        hit = next((k for k, past in enumerate(reversed(seen[:-1])) if past[0] == pairing), None)
+        if hit is not None:
+            cyc = seen[len(seen) - hit - 2 :]
+            wobble = max(p[4] for p in cyc)
+            if wobble < max(tol, CYCLE_RMS_FRACTION * rms_now):
+                best = min(cyc, key=lambda p: p[3])
+                R, t, step, period, converged = best[1], best[2], wobble, len(cyc), True
+                break
         xs, ns = x[sel] - c, n[sel]
         A = np.hstack([np.cross(xs, ns), ns])[:, free]
         # the least-squares step from the 6 x 6 normal equations (their pseudo-inverse: the same minimum-norm
@@ -148,10 +178,11 @@ def icp(
         xi = np.zeros(6)
         xi[free] = sol
         Rinc = _rotation(xi[:3])
-        R = Rinc @ R
-        t = Rinc @ (t - c) + c + xi[3:]
         reach = float(np.max(np.linalg.norm(xs, axis=1)))
         step = float(np.linalg.norm(xi[3:]) + np.linalg.norm(xi[:3]) * reach)
+        seen = [*seen[-(CYCLE_MEMORY - 1) :], (pairing, R, t, rms_now, step)]
+        R = Rinc @ R
+        t = Rinc @ (t - c) + c + xi[3:]
         if step < tol:
             converged = True
             break
@@ -159,7 +190,7 @@ def icp(
     _, idx = tree.query(x)
     r = np.abs(np.einsum("ij,ij->i", x - fix[idx], nrm[idx]))
     kept = np.partition(r, keep - 1)[:keep] if keep < len(r) else r
-    info = ICPInfo(iterations, float(np.sqrt(np.mean(kept**2))), converged, step, int(keep))
+    info = ICPInfo(iterations, float(np.sqrt(np.mean(kept**2))), converged, step, int(keep), period)
     if not converged and raise_on_failure:
         raise ScanAlignmentError(
             f"ICP did not converge in {max_iterations} iterations (last step {step:.3g} mm, tolerance {tol:g} mm, "
