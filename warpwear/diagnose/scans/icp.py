@@ -124,9 +124,8 @@ def icp(
     The pairing is discrete, so near the solution the iteration can fall into a cycle: the trimmed set
     (or a nearest neighbour) flips between two or more states and the pose with it, by a step that never
     drops below ``tol``. When a pairing repeats one of the last :data:`CYCLE_MEMORY` iterations, the
-    iteration is periodic from there; it is converged if the largest step of the cycle is below
-    ``max(tol, CYCLE_RMS_FRACTION * rms)`` (the pose wobbles by a small part of the residual scatter,
-    which bounds the alignment far better than the scatter itself), and the cycle's pose of lowest
+    iteration is periodic from there; it is converged if the cycle's largest step is below ``max(tol,
+    CYCLE_RMS_FRACTION * rms)`` (a wobble far below the residual scatter), and the cycle's pose of lowest
     trimmed RMS is returned (``ICPInfo.cycle`` its period). A wider cycle is a failure.
 
     ``dofs`` (6 booleans in the order of :data:`DOF_NAMES`, or names like ``("rx", "ry", "tz")``)
@@ -145,7 +144,7 @@ def icp(
     tree = fixed_tree if fixed_tree is not None else cKDTree(fix)
     R, t = _init_transform(init)
     c = fix.mean(axis=0) if center is None else np.asarray(center, dtype=np.float64)
-    keep = max(len(free) + 1, int(round(trim * len(mov))))
+    keep = int(max(len(free) + 1, round(trim * len(mov))))
     converged = False
     step = math.inf
     iterations = 0
@@ -157,46 +156,62 @@ def icp(
         _, idx = tree.query(x)
         n = nrm[idx]
         r = np.einsum("ij,ij->i", x - fix[idx], n)
-        sel = np.argpartition(np.abs(r), keep - 1)[:keep] if keep < len(r) else np.arange(len(r))
-        sel = np.sort(sel)
+        sel = np.sort(np.argpartition(np.abs(r), keep - 1)[:keep] if keep < len(r) else np.arange(len(r)))
         pairing = sel.tobytes() + idx[sel].tobytes()
         rms_now = float(np.sqrt(np.mean(r[sel] ** 2)))
-        # the pairing of the last iteration again is a Gauss-Newton step on the same pairs, not a cycle
-        hit = next((k for k, past in enumerate(reversed(seen[:-1])) if past[0] == pairing), None)
-        if hit is not None:
-            cyc = seen[len(seen) - hit - 2 :]
-            wobble = max(p[4] for p in cyc)
-            if wobble < max(tol, CYCLE_RMS_FRACTION * rms_now):
-                best = min(cyc, key=lambda p: p[3])
-                R, t, step, period, converged = best[1], best[2], wobble, len(cyc), True
-                break
-        xs, ns = x[sel] - c, n[sel]
-        A = np.hstack([np.cross(xs, ns), ns])[:, free]
-        # the least-squares step from the 6 x 6 normal equations (their pseudo-inverse: the same minimum-norm
-        # step as lstsq of A, a hundred times cheaper on tens of thousands of pairs)
-        sol = np.linalg.pinv(A.T @ A, rcond=1e-12, hermitian=True) @ (A.T @ -r[sel])
-        xi = np.zeros(6)
-        xi[free] = sol
-        Rinc = _rotation(xi[:3])
-        reach = float(np.max(np.linalg.norm(xs, axis=1)))
-        step = float(np.linalg.norm(xi[3:]) + np.linalg.norm(xi[:3]) * reach)
+        cyc = _cycle(seen, pairing, max(tol, CYCLE_RMS_FRACTION * rms_now))
+        if cyc:
+            best = min(cyc, key=lambda p: p[3])
+            R, t, step, period, converged = best[1], best[2], max(p[4] for p in cyc), len(cyc), True
+            break
+        Rinc, shift, step = _point_to_plane_step(x[sel] - c, n[sel], r[sel], free)
         seen = [*seen[-(CYCLE_MEMORY - 1) :], (pairing, R, t, rms_now, step)]
         R = Rinc @ R
-        t = Rinc @ (t - c) + c + xi[3:]
+        t = Rinc @ (t - c) + c + shift
         if step < tol:
             converged = True
             break
-    x = mov @ R.T + t
-    _, idx = tree.query(x)
-    r = np.abs(np.einsum("ij,ij->i", x - fix[idx], nrm[idx]))
-    kept = np.partition(r, keep - 1)[:keep] if keep < len(r) else r
-    info = ICPInfo(iterations, float(np.sqrt(np.mean(kept**2))), converged, step, int(keep), period)
+    info = ICPInfo(iterations, _trimmed_rms(mov @ R.T + t, fix, nrm, tree, keep), converged, step, keep, period)
     if not converged and raise_on_failure:
         raise ScanAlignmentError(
             f"ICP did not converge in {max_iterations} iterations (last step {step:.3g} mm, tolerance {tol:g} mm, "
             f"RMS {info.rms_mm:.3g} mm); check that the scans overlap and are in mm, or raise max_iterations"
         )
     return R, t, info
+
+
+def _trimmed_rms(x: np.ndarray, fix: np.ndarray, nrm: np.ndarray, tree: cKDTree, keep: int) -> float:
+    """RMS of the ``keep`` smallest point-to-plane distances of the points ``x`` to the fixed surface [mm]."""
+    _, idx = tree.query(x)
+    r = np.abs(np.einsum("ij,ij->i", x - fix[idx], nrm[idx]))
+    kept = np.partition(r, keep - 1)[:keep] if keep < len(r) else r
+    return float(np.sqrt(np.mean(kept**2)))
+
+
+def _point_to_plane_step(xs: np.ndarray, ns: np.ndarray, r: np.ndarray, free: np.ndarray):
+    """One linearised point-to-plane step for pairs at ``xs`` [mm] (about the centre) with fixed normals
+    ``ns`` and residuals ``r`` [mm]: the rotation matrix, the translation [mm] and the largest displacement
+    of a paired point it causes [mm]."""
+    A = np.hstack([np.cross(xs, ns), ns])[:, free]
+    # the least-squares step from the 6 x 6 normal equations (their pseudo-inverse: the same minimum-norm
+    # step as lstsq of A, a hundred times cheaper on tens of thousands of pairs)
+    sol = np.linalg.pinv(A.T @ A, rcond=1e-12, hermitian=True) @ (A.T @ -r)
+    xi = np.zeros(6)
+    xi[free] = sol
+    reach = float(np.max(np.linalg.norm(xs, axis=1)))
+    return _rotation(xi[:3]), xi[3:], float(np.linalg.norm(xi[3:]) + np.linalg.norm(xi[:3]) * reach)
+
+
+def _cycle(seen: list, pairing: bytes, wobble_tol_mm: float) -> list:
+    """The states of a converged pairing cycle (see :func:`icp`), or an empty list: ``pairing`` repeats
+    one of ``seen`` (pairing, R, t, rms, step) at least two iterations back and every step since is below
+    ``wobble_tol_mm`` [mm]. The last iteration's pairing again is a Gauss-Newton step on the same pairs,
+    not a cycle."""
+    for k in range(len(seen) - 2, -1, -1):
+        if seen[k][0] == pairing:
+            cyc = seen[k:]
+            return cyc if max(p[4] for p in cyc) < wobble_tol_mm else []
+    return []
 
 
 def _dense(points, normals, faces, spacing_mm: float, seed: int = 0):
