@@ -109,6 +109,21 @@ def test_two_effects_at_once_are_both_named(cache, generator):
     assert row["recovered"], (row["truth"], row.get("fitted"))
 
 
+def test_bench_motion_is_named_by_measured_kinematics(cache, generator):
+    """The bench moved along AP and IE trajectories of its own (the model's scaled by 0.5-0.8, lagging 3-6 % of
+    a cycle, distorted by a second harmonic of 15 % of their range; drawn by the seed): the model driven with
+    the bundle's measured kinematics names it, against three causes drawn by the seed, and gains on the
+    measures held out of the fit."""
+    from warpwear.diagnose.synthetic import BENCH_MOTION
+    from warpwear.diagnose.trials import hideable_causes
+
+    rng = np.random.default_rng(SEED + 5)
+    others = [str(c) for c in rng.choice(hideable_causes(), size=3, replace=False)]
+    row = _trial(BENCH_MOTION, int(rng.integers(1 << 30)), cache, generator, causes=["measured-kinematics", *others])
+    assert row["named_causes"] == ["measured-kinematics"], row["verdict"]
+    assert row["held_out_gain"]
+
+
 def test_outlier_weighing_missing_interval_and_partial_scan(cache, generator):
     """A weighing 4 mg off is flagged and left out, an interval is missing and one after-scan misses the
     posterior lateral plateau: the hidden wear factor is still named and recovered."""

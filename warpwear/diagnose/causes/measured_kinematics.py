@@ -2,9 +2,12 @@
 commanded force control (the reference paper's ISO_DC,mod,meas: driven by the simulator's measured
 kinematics, its wear rate fell from 4.8 to 1.6 mm^3/Mc).
 
-Extension: flexion, axial force, AP and IE of the bundle's measured mean cycle, each smoothed to its
-first :data:`HARMONICS` Fourier harmonics, drive the model with AP and IE in displacement control over
-the whole test. Nothing is fitted; but the drive takes its AP and IE shapes from the very traces it is
+Extension: flexion, axial force, AP and IE of the bundle's measured mean cycle drive the model with AP
+and IE in displacement control over the whole test. Each trace is smoothed as its departure from the
+drive's own (the commanded flexion and axial force, the nominal model's AP and IE): the departure cut
+after its first :data:`HARMONICS` Fourier harmonics, added back to the drive's trace. Cutting the trace
+itself would ring at the steps of the ISO 14243-1 force profile (by +-100 N at 12 harmonics, down to a
+negative axial force at 98 % of the cycle: the femur lifted off on a noise-only bundle). Nothing is fitted; but the drive takes its AP and IE shapes from the very traces it is
 compared with, so its BIC counts their Fourier coefficients as its degrees of freedom (2 x (2 H + 1)):
 on data the nominal model explains, copying the noise of the traces does not pass for evidence.
 Units: as the bundle's kinematics (mm, deg, N)."""
@@ -24,12 +27,15 @@ def smooth(values, harmonics: int = HARMONICS) -> np.ndarray:
     return np.fft.irfft(c, n=len(values))
 
 
+def smooth_departure(values, reference, harmonics: int = HARMONICS) -> np.ndarray:
+    """A periodic trace (K,) smoothed as its departure from ``reference`` (K,): ``reference +
+    smooth(values - reference)``; the reference's own sharp features are kept, not rung."""
+    ref = np.asarray(reference, float)
+    return ref + smooth(np.asarray(values, float) - ref, harmonics)
+
+
 class MeasuredKinematics(Cause):
     name = "measured-kinematics"
-    # opt-in (``causes=["measured-kinematics", ...]``, ``--causes``): on bench-motion and noise-only bundles
-    # under ISO 14243-1 with the standard's signs it fails to evaluate on some draws (a dislocation at 98 % of
-    # the cycle, e.g. WARPWEAR_TEST_SEED=28182), which the default diagnosis must not carry (issue 9, open)
-    default = False
     title = "the bench moved as measured, not as the force-controlled model moves"
     extension = (
         f"drive flexion, axial force, AP and IE in displacement control along the measured mean cycle "
@@ -53,7 +59,9 @@ class MeasuredKinematics(Cause):
             "ap": meas.ap_mm,
             "ie": meas.ie_deg,
         }
-        return MeasuredKinematics({k: smooth(v) for k, v in traces.items()})
+        model.problem(self.drive)
+        own = model.theta0[self.drive]["samples"]
+        return MeasuredKinematics({k: smooth_departure(v, own[k]) for k, v in traces.items()})
 
     def theta(self, theta, x):
         import jax.numpy as jnp
