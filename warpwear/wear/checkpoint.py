@@ -1,7 +1,7 @@
 """Checkpoints of a wear run: written whole after every wear step, read back only if intact and ours.
 
 A checkpoint (``.npz``, NumPy arrays only, read with ``allow_pickle=False``) holds the whole
-:class:`~warpwear.wear.simulate.WearState`, the fingerprint of the configuration, a digest of the
+:class:`~warpwear.wear.state.WearState`, the fingerprint of the configuration, a digest of the
 inputs that the configuration names by path only (the meshes' nodes and the boundary conditions, so
 that a mesh or waveform file edited in place is found), a format version, and a SHA-256 digest of all
 of it. :func:`load_checkpoint` refuses, with :class:`~warpwear.errors.CheckpointError` and what to do:
@@ -121,7 +121,7 @@ def _read(path: Path) -> dict[str, np.ndarray]:
 
 
 def _state_from(z: dict[str, np.ndarray], path: Path, node_count: int | None):
-    from .simulate import StepRecord, WearState
+    from .state import StepRecord, WearState
 
     def bad(what: str) -> CheckpointError:
         return CheckpointError(f"checkpoint {path} is inconsistent ({what}); it cannot be resumed: {_RESTART}")
@@ -162,7 +162,7 @@ def _state_from(z: dict[str, np.ndarray], path: Path, node_count: int | None):
 
 
 def load_checkpoint(path: str | os.PathLike, *, fingerprint: str, inputs: str | None = None, node_count=None):
-    """The :class:`~warpwear.wear.simulate.WearState` in ``path``, if the file is intact, of the
+    """The :class:`~warpwear.wear.state.WearState` in ``path``, if the file is intact, of the
     configuration ``fingerprint`` and (when given) of the inputs ``inputs`` and a mesh of ``node_count``
     nodes; else :class:`~warpwear.errors.CheckpointError` saying what is wrong and what to do."""
     path = Path(path)

@@ -3,7 +3,7 @@
 Per wear step (:func:`step_metrics`): the wear volume of each condyle, the deepest wear and where it is,
 the largest fraction of the contact force carried within ``rim_band_mm`` of the rim (the edge of the
 articulating surface) and the smallest share of the contact force carried by either condyle (lift-off).
-Over a run (:func:`run_warnings`): a warning for each limit of :class:`~warpwear.wear.simulate.RunParams`
+Over a run (:func:`run_warnings`): a warning for each limit of :class:`~warpwear.wear.state.RunParams`
 that a step crossed, with the worst step, in the words a reviewer would use.
 
 The warning limits and their sources:
@@ -93,7 +93,7 @@ def condyle_shares(fields, inlay, load: np.ndarray | None = None) -> np.ndarray:
 
 
 def step_metrics(cycle, base_inlay, wear_mm: np.ndarray, rim_band_mm: float) -> dict:
-    """The per-step figures of :class:`~warpwear.wear.simulate.StepRecord` from the contact cycle of the
+    """The per-step figures of :class:`~warpwear.wear.state.StepRecord` from the contact cycle of the
     step and the wear depth (N,) [mm] at its end (on the original surface ``base_inlay``)."""
     lateral, medial = condyle_volumes(base_inlay.areas, wear_mm, base_inlay.condyle)
     deep = deepest_point(base_inlay.points, wear_mm, base_inlay.condyle)
