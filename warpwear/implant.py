@@ -134,64 +134,32 @@ class Implant:
         smooth surface) when ``remesh = "always"``, or ``"auto"`` and its triangles are slivers or far from
         that size; a femur much finer than ``femur_resolution_mm`` is decimated. The thickness comes from
         the closed inlay itself, ``inlay_back_path`` or ``inlay_thickness_mm``
-        (:func:`~warpwear.geometry.surface.measure_thickness`). What was found and repaired is in
-        :attr:`report` and the log.
-        """
+        (:func:`~warpwear.geometry.surface.measure_thickness`). What was found and repaired is in :attr:`report`
+        and the log."""
         _check_choices(placement, femur_axis, remesh)
         report: dict = {"placement": placement, "repairs": {}}
-        femur_load = femur_frame if not find_femur_origin else dataclasses.replace(femur_frame, origin=(0.0,) * 3)
-        inlay_load = inlay_frame if not find_inlay_origin else dataclasses.replace(inlay_frame, origin=(0.0,) * 3)
-        fm = load_mesh(femur_path, femur_load, role="femur")
-        im = load_mesh(inlay_path, inlay_load, role="inlay")
-        back = load_mesh(inlay_back_path, inlay_load, role="inlay back") if inlay_back_path is not None else None
-        for mesh in (fm, im, back):
-            if mesh is not None:
-                info = mesh.metadata["warpwear"]
-                report["repairs"][info["role"]] = info["repairs"]
+        femur_load, inlay_load = _load_frames((femur_frame, find_femur_origin), (inlay_frame, find_inlay_origin))
+        fm, im, back = _load_parts(femur_path, inlay_path, inlay_back_path, femur_load, inlay_load, report)
         fm, femur_frame, axis = _femoral_frame(fm, femur_frame, femur_load, find_femur_origin, femur_axis, report)
         fm = _femur_resolution(fm, femur_resolution_mm, remesh, report)
-        art = articulating_faces(im, max_normal_angle_deg=max_normal_angle_deg)
-        points, tris, _ = articulating_submesh(im, art)
-        minima = dish_minima(points, tris, what=f"the articulating surface of '{Path(inlay_path).name}'")
-        shift = minima.mean(axis=0) if find_inlay_origin else np.zeros(3)
-        if find_inlay_origin:
-            inlay_frame = dataclasses.replace(
-                inlay_frame, origin=tuple(np.linalg.inv(inlay_load.transform()) @ np.append(shift, 1.0))[:3]
-            )
-            for mesh in (im, back):
-                if mesh is not None:
-                    mesh.apply_translation(-shift)
-            points, minima = points - shift, minima - shift
+        points, tris, minima, inlay_frame = _articulating_surface(
+            im, back, inlay_path, inlay_frame, inlay_load, find_inlay_origin, max_normal_angle_deg
+        )
         points, tris = _inlay_resolution(points, tris, inlay_resolution_mm, remesh, report)
-        surface_mesh = trimesh.Trimesh(points, tris, process=False)
         report["dish_minima_mm"] = minima
-        pose = np.zeros(6)
-        pose[:3] = _femur_position(
+        pose = _reference_pose(
             placement,
             fm,
-            surface_mesh,
-            lowest_points_mm=axis.lowest_points_mm,
+            trimesh.Trimesh(points, tris, process=False),
+            axis=axis,
             minima=minima,
             seat_offset_mm=seat_offset_mm,
             femur_position_mm=femur_position_mm,
             frames=(femur_frame, inlay_frame),
             max_gap_mm=max_gap_mm,
+            report=report,
         )
-        report.update(
-            femur_frame=femur_frame,
-            inlay_frame=inlay_frame,
-            femur_position_mm=pose[:3].copy(),
-            flexion_axis=axis,
-        )
-        inlay = InlaySurface.from_surface(
-            points,
-            tris,
-            back=back if back is not None else (im if inlay_thickness_mm is None else None),
-            thickness_mm=inlay_thickness_mm,
-            back_offset_mm=0.5 if back is not None else 1e-4,
-            knee_side=knee_side,
-        )
-        report["rim_nodes_filled"] = int(np.count_nonzero(~inlay.thickness_measured))
+        inlay = _inlay_surface(points, tris, im, back, inlay_thickness_mm, knee_side, report)
         _log_report(report, Path(femur_path).name, Path(inlay_path).name)
         return cls(
             femur=FemurSurface.from_trimesh(fm, name=Path(femur_path).name),
@@ -413,3 +381,83 @@ def _femur_position(
     gap_limit = max_gap_mm if placement == "assembled" else max(max_gap_mm, 5.0)
     check_touching(femur, surface, femur_pose=T, max_gap_mm=gap_limit)
     return position
+
+
+def _load_frames(*declared: tuple[MeshFrame, bool]) -> list[MeshFrame]:
+    """The frames the part files are loaded in, one per (declared frame, origin to be found): the declared
+    frame, its origin at zero where the origin is to be found from the geometry."""
+    return [frame if not find else dataclasses.replace(frame, origin=(0.0,) * 3) for frame, find in declared]
+
+
+def _reference_pose(
+    placement: str, femur, surface, *, axis: FlexionAxis, frames: tuple, report: dict, **kw
+) -> np.ndarray:
+    """The femur's pose at zero flexion in the tibial frame (mm, rad; :attr:`Implant.reference_pose`)
+    from :func:`_femur_position` (``kw``: its other keywords), with the frames, position and flexion axis
+    recorded in ``report``."""
+    pose = np.zeros(6)
+    pose[:3] = _femur_position(
+        placement, femur, surface, lowest_points_mm=axis.lowest_points_mm, frames=frames, **kw
+    )
+    femur_frame, inlay_frame = frames
+    report.update(femur_frame=femur_frame, inlay_frame=inlay_frame, femur_position_mm=pose[:3].copy())
+    report["flexion_axis"] = axis
+    return pose
+
+
+def _load_parts(
+    femur_path, inlay_path, inlay_back_path, femur_load: MeshFrame, inlay_load: MeshFrame, report: dict
+):
+    """The femur, inlay and (if given) inlay back meshes read in the frames they are loaded in, with
+    what was repaired in each recorded in ``report["repairs"]``."""
+    fm = load_mesh(femur_path, femur_load, role="femur")
+    im = load_mesh(inlay_path, inlay_load, role="inlay")
+    back = load_mesh(inlay_back_path, inlay_load, role="inlay back") if inlay_back_path is not None else None
+    for mesh in (fm, im, back):
+        if mesh is not None:
+            info = mesh.metadata["warpwear"]
+            report["repairs"][info["role"]] = info["repairs"]
+    return fm, im, back
+
+
+def _articulating_surface(
+    im: trimesh.Trimesh,
+    back: trimesh.Trimesh | None,
+    inlay_path,
+    inlay_frame: MeshFrame,
+    inlay_load: MeshFrame,
+    find_origin: bool,
+    max_normal_angle_deg: float,
+):
+    """(points, triangles, dish minima, inlay frame) of the inlay's articulating surface [mm]; with
+    ``find_origin`` the tibial origin is the midpoint of the dish minima: the meshes (``im``, ``back``)
+    are moved onto it in place and the frame's origin is that point in file coordinates."""
+    points, tris, _ = articulating_submesh(im, articulating_faces(im, max_normal_angle_deg=max_normal_angle_deg))
+    minima = dish_minima(points, tris, what=f"the articulating surface of '{Path(inlay_path).name}'")
+    if not find_origin:
+        return points, tris, minima, inlay_frame
+    shift = minima.mean(axis=0)
+    inlay_frame = dataclasses.replace(
+        inlay_frame, origin=tuple(np.linalg.inv(inlay_load.transform()) @ np.append(shift, 1.0))[:3]
+    )
+    for mesh in (im, back):
+        if mesh is not None:
+            mesh.apply_translation(-shift)
+    return points - shift, tris, minima - shift, inlay_frame
+
+
+def _inlay_surface(
+    points, tris, im, back, thickness_mm: float | None, knee_side: str, report: dict
+) -> InlaySurface:
+    """The inlay's surface with its thickness against the back mesh, the closed inlay or ``thickness_mm``
+    (:func:`~warpwear.geometry.surface.measure_thickness`); the rim nodes filled are counted in ``report``."""
+    inlay = InlaySurface.from_surface(
+        points,
+        tris,
+        back=back if back is not None else (im if thickness_mm is None else None),
+        thickness_mm=thickness_mm,
+        back_offset_mm=0.5 if back is not None else 1e-4,
+        knee_side=knee_side,
+    )
+    report["rim_nodes_filled"] = int(np.count_nonzero(~inlay.thickness_measured))
+    return inlay

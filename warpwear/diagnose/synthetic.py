@@ -50,6 +50,34 @@ __all__ = [
 #: Weighings of the ISO 14243-2 schedule the paper followed: 0, 0.5 million, then every million cycles.
 WEIGH_CYCLES = np.array([0.0, 0.5e6, 1e6, 2e6, 3e6, 4e6, 5e6])
 
+#: Standard uncertainties of the measured kinematics a synthetic bundle declares (``make_bundle``'s
+#: ``kinematics_uncertainty`` overrides any of them): AP [mm], IE [deg], flexion [deg], axial force [N].
+_KINEMATICS_UNCERTAINTY = {"ap_mm": 0.05, "ie_deg": 0.1, "flexion_deg": 0.1, "axial_force_N": 10.0}
+
+
+def _intervals(cycles: float, intervals: int) -> tuple[np.ndarray, np.ndarray | None]:
+    """Ends of the ``intervals`` equal intervals of the kinematics records over ``cycles`` and their
+    mid-times from the middle of the test [million cycles] (None without intervals)."""
+    ends = np.linspace(cycles / intervals, cycles, intervals) if intervals else np.zeros(0)
+    starts = np.concatenate([[0.0], ends[:-1]])
+    tau = ((starts + ends) / 2 - cycles / 2) / 1e6 if intervals else None
+    return ends, tau
+
+
+def _truth(h, dev: np.ndarray, generator, noise: str) -> dict:
+    """What the bundle hides (the effect's truth), its wear rate [mm^3/Mc], deepest deviation [mm] and the
+    generator's mesh, increments and noise."""
+    truth = dict(h.truth)
+    truth["wear_rate_mm3_per_Mc"] = float(h.pred.wear_rate_mm3_per_Mc) + h.extra_rate
+    truth["max_deviation_mm"] = float(dev.max())
+    truth["generator"] = {
+        "inlay_resolution_mm": generator.implant.inlay_resolution_mm,
+        "femur_resolution_mm": generator.implant.femur_resolution_mm,
+        "increments": generator.loading.increments,
+        "noise": noise,
+    }
+    return truth
+
 
 def generator_config(config, *, inlay_resolution_mm=None, femur_resolution_mm=None, increments=None):
     """``config`` with another mesh [mm] or increment count: a model to make a bundle's data with."""
@@ -246,21 +274,17 @@ def make_bundle(
     if noise not in ("white", "bench"):
         raise ValueError(f"noise = {noise!r}: use 'white' or 'bench'")
     rng = rng or np.random.default_rng()
-    kin_unc = {"ap_mm": 0.05, "ie_deg": 0.1, "flexion_deg": 0.1, "axial_force_N": 10.0}
-    kin_unc.update(kinematics_uncertainty or {})
+    kin_unc = {**_KINEMATICS_UNCERTAINTY, **(kinematics_uncertainty or {})}
     weigh = WEIGH_CYCLES[WEIGH_CYCLES <= cycles]
     kw = {"cycles": cycles, "weigh_cycles": weigh, "frequency_Hz": frequency_Hz, "device": device, "cache": cache}
     model = test_model(generator or config, **kw).fresh()
-    ends = np.linspace(cycles / intervals, cycles, intervals) if intervals else np.zeros(0)
-    starts = np.concatenate([[0.0], ends[:-1]])
-    tau = ((starts + ends) / 2 - cycles / 2) / 1e6 if intervals else None
+    ends, tau = _intervals(cycles, intervals)
     h = hidden_effect(model, effect, parameters, rng, tau, cycles, kw)
     mean, inter = _kinematics(h.model, h.pred, rng, kin_unc, ends, noise, h.lag_pct)
     inter = [c for j, c in enumerate(inter) if j not in set(missing_intervals)]
-    vol = np.asarray(h.pred.volumes_mm3) + h.extra_rate * h.model.weigh_cycles / 1e6
     grav = _weighings(
         h.model,
-        vol,
+        np.asarray(h.pred.volumes_mm3) + h.extra_rate * h.model.weigh_cycles / 1e6,
         h.bias,
         rng,
         specimens,
@@ -273,29 +297,19 @@ def make_bundle(
     )
     dev = np.asarray(h.pred.deviation_mm) + h.extra_map
     scans = _scans(h.model, dev, rng, grav.wear_specimens, scanner_mm, scan_points, noise, partial_scan)
-    truth = dict(h.truth)
-    truth["wear_rate_mm3_per_Mc"] = float(h.pred.wear_rate_mm3_per_Mc) + h.extra_rate
-    truth["max_deviation_mm"] = float(dev.max())
-    truth["generator"] = {
-        "inlay_resolution_mm": (generator or config).implant.inlay_resolution_mm,
-        "femur_resolution_mm": (generator or config).implant.femur_resolution_mm,
-        "increments": (generator or config).loading.increments,
-        "noise": noise,
-    }
-    test = TestInfo(frequency_Hz, density_g_per_cm3, cycles, grav.wear_specimens, grav.soak_controls)
-    unc = Uncertainty(balance_mg=balance_mg, scanner_mm=scanner_mm, kinematics=kin_unc)
+    truth = _truth(h, dev, generator or config, noise)
     out = write_bundle(
         path,
         name=name,
         synthetic=True,
         description=description or "a virtual bench test made by warpwear.diagnose.synthetic",
-        test=test,
+        test=TestInfo(frequency_Hz, density_g_per_cm3, cycles, grav.wear_specimens, grav.soak_controls),
         config=config,
         kinematics=mean,
         gravimetry=grav,
         kinematics_intervals=inter,
         scans=scans,
-        uncertainty=unc,
+        uncertainty=Uncertainty(balance_mg=balance_mg, scanner_mm=scanner_mm, kinematics=kin_unc),
         keep_previous=False,
     )
     return out, truth

@@ -273,36 +273,42 @@ def femur_mesh(p: ImplantParams, resolution_mm: float = 0.5) -> trimesh.Trimesh:
             inner.append(e)
         # ring order: section from -90 deg to +90 deg, then inner(+ end), inner(- end): closed polygon
         ring = np.concatenate([arc, inner[1][:, None, :], inner[0][:, None, :]], axis=1)
-        m = ring.shape[1]
-        verts = ring.reshape(-1, 3)
-        faces = []
-        idx = np.arange(n_alpha * m).reshape(n_alpha, m)
-        for j in range(m):
-            j1 = (j + 1) % m
-            a, b = idx[:-1, j], idx[:-1, j1]
-            c, d = idx[1:, j], idx[1:, j1]
-            faces.append(np.stack([a, c, b], -1))
-            faces.append(np.stack([b, c, d], -1))
-        faces = np.concatenate(faces)
-        # caps: fan around the ring centroid
-        caps_v, caps_f = [], []
-        base = len(verts)
-        for end, flip in ((0, False), (n_alpha - 1, True)):
-            centre = ring[end].mean(0)
-            ci = base + len(caps_v)
-            caps_v.append(centre)
-            r = idx[end]
-            f = np.stack([np.full(m, ci), r, np.roll(r, -1)], -1)
-            caps_f.append(f[:, ::-1] if flip else f)
-        verts = np.concatenate([verts, np.array(caps_v)])
-        faces = np.concatenate([faces] + caps_f)
-        mesh = trimesh.Trimesh(verts, faces, process=True)
-        if mesh.volume < 0:
-            mesh.invert()
-        meshes.append(mesh)
+        meshes.append(_closed_tube(ring))
     femur = trimesh.util.concatenate(meshes)
     femur.metadata["name"] = "builtin femoral component"
     return femur
+
+
+def _closed_tube(ring: np.ndarray) -> trimesh.Trimesh:
+    """Closed, outward-oriented mesh of a tube of rings ``ring`` (n_alpha, m, 3) [mm]: quads between
+    consecutive rings split in two triangles, each end capped by a fan around the ring's centroid."""
+    n_alpha, m = ring.shape[:2]
+    verts = ring.reshape(-1, 3)
+    faces = []
+    idx = np.arange(n_alpha * m).reshape(n_alpha, m)
+    for j in range(m):
+        j1 = (j + 1) % m
+        a, b = idx[:-1, j], idx[:-1, j1]
+        c, d = idx[1:, j], idx[1:, j1]
+        faces.append(np.stack([a, c, b], -1))
+        faces.append(np.stack([b, c, d], -1))
+    faces = np.concatenate(faces)
+    # caps: fan around the ring centroid
+    caps_v, caps_f = [], []
+    base = len(verts)
+    for end, flip in ((0, False), (n_alpha - 1, True)):
+        centre = ring[end].mean(0)
+        ci = base + len(caps_v)
+        caps_v.append(centre)
+        r = idx[end]
+        f = np.stack([np.full(m, ci), r, np.roll(r, -1)], -1)
+        caps_f.append(f[:, ::-1] if flip else f)
+    verts = np.concatenate([verts, np.array(caps_v)])
+    faces = np.concatenate([faces] + caps_f)
+    mesh = trimesh.Trimesh(verts, faces, process=True)
+    if mesh.volume < 0:
+        mesh.invert()
+    return mesh
 
 
 # ---------------------------------------------------------------------------------------------------

@@ -491,9 +491,5 @@ def check_touching(
             f"allowed); check origin (the femur would have to move up by {_num(penetration)} mm)."
         )
     near = gaps <= max(min_gap, 0.0) + _CONTACT_BAND_MM
-    order = np.argsort(gaps[near], kind="stable")
-    return {
-        "min_gap_mm": min_gap,
-        "max_penetration_mm": penetration,
-        "contact_points_mm": femur_points[near][order],
-    }
+    contact = femur_points[near][np.argsort(gaps[near], kind="stable")]  # closest first
+    return {"min_gap_mm": min_gap, "max_penetration_mm": penetration, "contact_points_mm": contact}

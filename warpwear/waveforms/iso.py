@@ -200,6 +200,17 @@ def _offset(tibial_width_mm: float, fraction: float, builder: str) -> float:
     return float(fraction * tibial_width_mm)
 
 
+#: Where the cycle of :func:`iso14243_1` comes from (its ``Waveform.source``).
+_ISO14243_1_SOURCE = (
+    "warpwear.waveforms.iso14243_1: approximation of ISO 14243-1:2009, not the standard's table. "
+    "Extremes from Table 1 of the reference paper (flexion 0-58 deg, axial 168-2600 N; AP force "
+    "-110-265 N and IE torque -6-1 N m on the inlay, applied to the tibia negated: -265-110 N, "
+    "-1-6 N m); flexion 0-14 % and axial 1-14 % from the partial ISO 14243-3 "
+    "table (zulianp/utopia iso-14243-3.csv @5f44850); other breakpoints are shape assumptions. "
+    "Load the exact table with read_csv."
+)
+
+
 def iso14243_1(
     *,
     restraints: Restraints = Restraints(),  # noqa: B008 - frozen, immutable
@@ -267,37 +278,18 @@ def iso14243_1(
     """
     builder = "iso14243_1"
     percent = _grid(points, builder)
-    ap_lo, ap_hi = _pair(ap_force_range_N, "ap_force_range_N", builder, low_le_zero_le_high=True)
-    ie_lo, ie_hi = _pair(ie_torque_range_Nm, "ie_torque_range_Nm", builder, low_le_zero_le_high=True)
-    ap_knots = _with_values(ISO_BREAKPOINTS["ap_force_N"], {48.0: ap_lo, 10.0: ap_hi})
-    ie_knots = _with_values(ISO_BREAKPOINTS["ie_torque_Nm"], {12.0: ie_lo, 45.0: ie_hi})
-    channels = {
-        "flexion_deg": periodic_pchip(_flexion_knots(float(flexion_peak_deg), builder), percent),
-        "axial_force_N": periodic_pchip(
-            _axial_knots(float(axial_min_N), float(axial_peak_N), 168.0, builder), percent
-        ),
-        "ap_force_N": periodic_pchip(ap_knots, percent),
-        "ie_torque_Nm": periodic_pchip(ie_knots, percent),
-        "ml_displacement_mm": np.zeros_like(percent),
-        "vv_torque_Nm": np.zeros_like(percent),
-    }
-    return Waveform(
+    return _walking_waveform(
+        builder,
+        percent,
+        flexion_peak_deg=flexion_peak_deg,
+        axial_range_N=(axial_min_N, axial_peak_N, 168.0),
+        ap_ie=_iso1_ap_ie(percent, ap_force_range_N, ie_torque_range_Nm, builder),
+        ap_ie_mode="force",
         name="ISO 14243-1 walking (force control, approximated)",
-        percent=percent,
-        channels=channels,
-        modes={"ap": "force", "ml": "displacement", "ie": "force", "vv": "force"},
         restraints=restraints,
-        axial_force_ml_offset_mm=_offset(tibial_width_mm, axial_force_medial_offset_fraction, builder),
-        axial_force_ap_offset_mm=0.0,
+        offset=(tibial_width_mm, axial_force_medial_offset_fraction),
         frequency_Hz=frequency_Hz,
-        source=(
-            "warpwear.waveforms.iso14243_1: approximation of ISO 14243-1:2009, not the standard's table. "
-            "Extremes from Table 1 of the reference paper (flexion 0-58 deg, axial 168-2600 N; AP force "
-            "-110-265 N and IE torque -6-1 N m on the inlay, applied to the tibia negated: -265-110 N, "
-            "-1-6 N m); flexion 0-14 % and axial 1-14 % from the partial ISO 14243-3 "
-            "table (zulianp/utopia iso-14243-3.csv @5f44850); other breakpoints are shape assumptions. "
-            "Load the exact table with read_csv."
-        ),
+        source=_ISO14243_1_SOURCE,
     )
 
 
@@ -361,6 +353,40 @@ def iso14243_3(
     """
     builder = "iso14243_3"
     percent = _grid(points, builder)
+    return _walking_waveform(
+        builder,
+        percent,
+        flexion_peak_deg=flexion_peak_deg,
+        axial_range_N=(axial_min_N, axial_peak_N, float(_T[0, 2])),
+        ap_ie=_iso3_ap_ie(percent, ap_sign, ap_min_mm, ie_peak_deg, builder),
+        ap_ie_mode="displacement",
+        name="ISO 14243-3 walking (displacement control, approximated)",
+        restraints=restraints,
+        offset=(tibial_width_mm, axial_force_medial_offset_fraction),
+        frequency_Hz=frequency_Hz,
+        source=(
+            "warpwear.waveforms.iso14243_3: approximation of ISO 14243-3, not the standard's table. 0-14 % "
+            "from the partial ISO 14243-3 table (zulianp/utopia iso-14243-3.csv @5f44850, edition not stated, "
+            f"signs as the 2004 edition; ap_sign={float(ap_sign):+g}); beyond 14 % shape assumptions (AP min "
+            f"{ap_min_mm:g} mm at 22 %, IE peak {ie_peak_deg:g} deg at 45 %). Load the exact table with read_csv."
+        ),
+    )
+
+
+def _iso1_ap_ie(percent: np.ndarray, ap_force_range_N, ie_torque_range_Nm, builder: str) -> dict[str, np.ndarray]:
+    """The AP force [N] and IE torque [N m] on the tibia of ISO 14243-1 (force control), their lobes set
+    to the (low, high) of each range."""
+    ap_lo, ap_hi = _pair(ap_force_range_N, "ap_force_range_N", builder, low_le_zero_le_high=True)
+    ie_lo, ie_hi = _pair(ie_torque_range_Nm, "ie_torque_range_Nm", builder, low_le_zero_le_high=True)
+    ap_knots = _with_values(ISO_BREAKPOINTS["ap_force_N"], {48.0: ap_lo, 10.0: ap_hi})
+    ie_knots = _with_values(ISO_BREAKPOINTS["ie_torque_Nm"], {12.0: ie_lo, 45.0: ie_hi})
+    return {"ap_force_N": periodic_pchip(ap_knots, percent), "ie_torque_Nm": periodic_pchip(ie_knots, percent)}
+
+
+def _iso3_ap_ie(percent: np.ndarray, ap_sign, ap_min_mm, ie_peak_deg, builder: str) -> dict[str, np.ndarray]:
+    """The AP displacement [mm] and IE rotation [deg] of the tibia of ISO 14243-3 (displacement control):
+    the partial table to 14 %, then the AP minimum ``ap_min_mm`` at 22 % and the IE peak ``ie_peak_deg``
+    at 45 %; ``ap_sign`` -1 flips the AP channel."""
     if ap_sign not in (1.0, -1.0):
         raise WaveformError(f"{builder}: ap_sign must be +1 or -1, got {ap_sign!r}.")
     if not (np.isfinite(ap_min_mm) and ap_min_mm <= _T[14, 3]):
@@ -373,29 +399,48 @@ def iso14243_3(
         )
     ap_knots = _with_values(ISO_BREAKPOINTS["ap_displacement_mm"], {22.0: float(ap_min_mm)})
     ie_knots = _with_values(ISO_BREAKPOINTS["ie_rotation_deg"], {45.0: float(ie_peak_deg)})
+    return {
+        "ap_displacement_mm": float(ap_sign) * periodic_pchip(ap_knots, percent),
+        "ie_rotation_deg": periodic_pchip(ie_knots, percent),
+    }
+
+
+def _walking_waveform(
+    builder: str,
+    percent: np.ndarray,
+    *,
+    flexion_peak_deg: float,
+    axial_range_N: tuple[float, float, float],
+    ap_ie: dict[str, np.ndarray],
+    ap_ie_mode: str,
+    name: str,
+    restraints: Restraints,
+    offset: tuple[float, float],
+    frequency_Hz: float,
+    source: str,
+) -> Waveform:
+    """What the ISO 14243-1 and -3 cycles share: flexion (swing peak ``flexion_peak_deg`` [deg]) and axial
+    force (``axial_range_N``: min, peak and the nominal curve's swing level [N]) from :data:`ISO_BREAKPOINTS`,
+    the AP and IE channels ``ap_ie`` (both in ``ap_ie_mode`` control), ML displacement 0 (fixed) and VV
+    torque 0 (free), and the axial force line's medial offset (``offset``: tibial width [mm], fraction)."""
+    axial_min_N, axial_peak_N, zero_value = axial_range_N
     channels = {
         "flexion_deg": periodic_pchip(_flexion_knots(float(flexion_peak_deg), builder), percent),
         "axial_force_N": periodic_pchip(
-            _axial_knots(float(axial_min_N), float(axial_peak_N), float(_T[0, 2]), builder), percent
+            _axial_knots(float(axial_min_N), float(axial_peak_N), zero_value, builder), percent
         ),
-        "ap_displacement_mm": float(ap_sign) * periodic_pchip(ap_knots, percent),
-        "ie_rotation_deg": periodic_pchip(ie_knots, percent),
+        **ap_ie,
         "ml_displacement_mm": np.zeros_like(percent),
         "vv_torque_Nm": np.zeros_like(percent),
     }
     return Waveform(
-        name="ISO 14243-3 walking (displacement control, approximated)",
+        name=name,
         percent=percent,
         channels=channels,
-        modes={"ap": "displacement", "ml": "displacement", "ie": "displacement", "vv": "force"},
+        modes={"ap": ap_ie_mode, "ml": "displacement", "ie": ap_ie_mode, "vv": "force"},
         restraints=restraints,
-        axial_force_ml_offset_mm=_offset(tibial_width_mm, axial_force_medial_offset_fraction, builder),
+        axial_force_ml_offset_mm=_offset(*offset, builder),
         axial_force_ap_offset_mm=0.0,
         frequency_Hz=frequency_Hz,
-        source=(
-            "warpwear.waveforms.iso14243_3: approximation of ISO 14243-3, not the standard's table. 0-14 % "
-            "from the partial ISO 14243-3 table (zulianp/utopia iso-14243-3.csv @5f44850, edition not stated, "
-            f"signs as the 2004 edition; ap_sign={float(ap_sign):+g}); beyond 14 % shape assumptions (AP min "
-            f"{ap_min_mm:g} mm at 22 %, IE peak {ie_peak_deg:g} deg at 45 %). Load the exact table with read_csv."
-        ),
+        source=source,
     )

@@ -76,30 +76,9 @@ def read_opensim(
         )
     label_line, labels_in_file, data_lines, cells = _table(lines, end, where)
     _check_columns(columns, signs, labels_in_file, label_line, where)
-    time_label = labels_in_file[0]
-    t = np.array([_parse_float(r[0], where, time_label, n) for n, r in zip(data_lines, cells, strict=True)])
-    index = {s: j for j, s in enumerate(labels_in_file)}
-    channels, labels, units = {}, {}, {}
-    for channel, label in columns.items():
-        written = _written_unit(CHANNELS[channel][2], in_degrees, length_unit)
-        factor = UNIT_FACTORS[CHANNELS[channel][2]].get(norm_unit(written), 1.0)
-        if signs and channel in signs:
-            factor *= float(signs[channel])
-        j = index[label]
-        channels[channel] = (
-            np.array([_parse_float(r[j], where, label, n) for n, r in zip(data_lines, cells, strict=True)])
-            * factor
-        )
-        labels[channel], units[channel] = label, written
     return _build(
         path=path,
-        percent_or_time="time",
-        phase=t,
-        phase_label=time_label,
-        channels=channels,
-        labels=labels,
-        units=units,
-        lines=data_lines,
+        table=_channels(columns, signs, labels_in_file, data_lines, cells, in_degrees, length_unit, where),
         modes=modes,
         restraints=restraints,
         frequency_Hz=frequency_Hz,
@@ -162,6 +141,35 @@ def _table(lines: list[str], end: int, where: str) -> tuple[int, list[str], list
             )
         cells.append(row)
     return label_line, labels_in_file, [n for n, _ in body[1:]], cells
+
+
+def _channels(columns, signs, labels_in_file, data_lines, cells, in_degrees: bool, length_unit: str, where: str):
+    """The time [s] and the mapped channels of the file's rows in canonical units (signs applied), in the
+    form of :func:`~warpwear.waveforms.readers.table_channels`."""
+    time_label = labels_in_file[0]
+    t = np.array([_parse_float(r[0], where, time_label, n) for n, r in zip(data_lines, cells, strict=True)])
+    index = {s: j for j, s in enumerate(labels_in_file)}
+    channels, labels, units = {}, {}, {}
+    for channel, label in columns.items():
+        written = _written_unit(CHANNELS[channel][2], in_degrees, length_unit)
+        factor = UNIT_FACTORS[CHANNELS[channel][2]].get(norm_unit(written), 1.0)
+        if signs and channel in signs:
+            factor *= float(signs[channel])
+        j = index[label]
+        channels[channel] = (
+            np.array([_parse_float(r[j], where, label, n) for n, r in zip(data_lines, cells, strict=True)])
+            * factor
+        )
+        labels[channel], units[channel] = label, written
+    return {
+        "kind": "time",
+        "phase": t,
+        "phase_label": time_label,
+        "channels": channels,
+        "labels": labels,
+        "units": units,
+        "lines": data_lines,
+    }
 
 
 def _check_columns(

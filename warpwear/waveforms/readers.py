@@ -170,13 +170,7 @@ def _restraints_from(meta: Mapping, where: str) -> Restraints:
 def _build(
     *,
     path: Path,
-    percent_or_time: str,
-    phase: np.ndarray,
-    phase_label: str,
-    channels: dict[str, np.ndarray],
-    labels: dict[str, str],
-    units: dict[str, str],
-    lines: list[int],
+    table: Mapping,
     modes: Mapping[str, str] | None,
     restraints: Restraints | None,
     frequency_Hz: float | None,
@@ -190,6 +184,11 @@ def _build(
     tibial_width_mm: float = 74.0,
     where: str | None = None,
 ) -> Waveform:
+    """The waveform of ``table`` (the phase and channels of a file, in canonical units, as
+    :func:`table_channels` returns them) with the caller's keywords, else the file's metadata ``meta``,
+    else the defaults."""
+    percent_or_time, phase, phase_label = table["kind"], table["phase"], table["phase_label"]
+    channels, labels, units, lines = table["channels"], table["labels"], table["units"], table["lines"]
     where = where or f"file '{path}'"
     origin = _Origin(what=where, labels=labels, units=units, lines=lines, percent_label=phase_label)
     _check_modes(dict(modes or {}), where)
@@ -340,13 +339,7 @@ def read_csv(
     t = table_channels(table, ignore_columns=ignore_columns)
     return _build(
         path=path,
-        percent_or_time=t["kind"],
-        phase=t["phase"],
-        phase_label=t["phase_label"],
-        channels=t["channels"],
-        labels=t["labels"],
-        units=t["units"],
-        lines=t["lines"],
+        table=t,
         modes=modes,
         restraints=restraints,
         frequency_Hz=frequency_Hz,
