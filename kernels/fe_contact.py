@@ -22,18 +22,26 @@ import warp as wp
 
 from .contact_frames import B_ROW, B_RUN
 from .contact_funcs import (
-    FAR,
     P_FRICTION,
     P_SLIP,
     face_corners,
     face_normals,
     grid_seed,
-    locate_foot,
     surface_point,
     vec6d,
     walk_to_foot,
 )
-from .contact_newton import _friction_lever, _normal_turn, coordinate_rows, velocity_rows
+from .contact_pair import (
+    add_tangents,
+    clear_of_femur,
+    direction_rows,
+    friction_lever,
+    keep_foot,
+    normal_turn,
+    pair_foot,
+    pair_frame,
+    sliding,
+)
 
 wp.set_module_options({"enable_backward": False})
 
@@ -79,59 +87,31 @@ def fe_pair_terms(
 ):
     """Per pair: ``g`` [mm] (``NO_CONTACT`` where the node cannot touch; the caller fills it so before the
     launch), ``phi_q``, ``b`` [N per N, N mm per N], the outward femoral normal (tibial frame) and the
-    sliding [mm]. The clearance caches skip pairs as in ``contact_newton``."""
+    sliding [mm]. The clearance caches skip pairs as in ``contact_newton`` (``contact_pair``)."""
     row, i = wp.tid()
     k = int(batch[row, B_ROW])
     run = int(batch[row, B_RUN])
     x = nodes[run, i]
-    R = rot[row]
-    t = trans[row]
-    y = wp.transpose(R) * (x - t)
-    n_in = node_normals[run, i]
-    delta = x - (trans_prev[row] + rot_prev[row] * y)
-    u = delta - wp.dot(delta, n_in) * n_in
-    slip_out[row, i] = u
-    moved = odometer[run, k] - odometer_at[run, k, i]
-    if wp.float64(clearance[run, k, i]) - moved > wp.float64(1.0e-3):
+    y = wp.transpose(rot[row]) * (x - trans[row])
+    slip_out[row, i] = sliding(x, y, rot_prev[row], trans_prev[row], node_normals[run, i])
+    if clear_of_femur(clearance, odometer, odometer_at, run, k, i) == 1:
         return
-    odometer_at[run, k, i] = odometer[run, k]
     seed = grid_seed(y, grid_origin, grid_cell, grid_face, grid_distance, search_radius)
-    if seed == FAR:
-        face_cache[run, k, i] = -1
-        clearance[run, k, i] = wp.float32(search_radius)
-        return
-    start = face_cache[run, k, i]
-    if start < 0:
-        start = seed
-    foot = locate_foot(mesh_id, y, start, search_radius, fverts, fnormals, ffaces, fadj)
+    foot = pair_foot(mesh_id, y, seed, face_cache[run, k, i], search_radius, fverts, fnormals, ffaces, fadj)
     if foot.bvh == 1:
         wp.atomic_add(bvh_out, row, wp.float64(1.0))
-    if foot.found == -1:
-        face_cache[run, k, i] = -1
-        clearance[run, k, i] = wp.float32(search_radius)
+    if keep_foot(foot, y, search_radius, fverts, ffaces, face_cache, clearance, run, k, i) == 0:
         return
-    f = foot.face
-    face_cache[run, k, i] = f
-    corners = face_corners(f, fverts, ffaces)
-    if foot.found != 1:
-        # closest feature an edge or a vertex: outside a convex femur, it cannot touch
-        b = foot.bary
-        clearance[run, k, i] = wp.float32(
-            wp.length(y - (b[0] * corners[0] + b[1] * corners[1] + b[2] * corners[2]))
-        )
-        return
-    sp = surface_point(y, foot.bary, foot.s, corners, face_normals(f, fnormals), 1)
+    corners = face_corners(foot.face, fverts, ffaces)
+    sp = surface_point(y, foot.bary, foot.s, corners, face_normals(foot.face, fnormals), 1)
     # a node within reach stays a pair of the contact problem whatever its gap: the deformed inlay can
     # bring it into contact, so its clearance is not cached beyond the onset
     clearance[run, k, i] = wp.float32(wp.min(sp.phi, wp.float64(0.0)))
-    A = coordinate_rows(R, drot, row, x - t)
-    V = velocity_rows(drot, row, y)
-    eps = params[run, P_SLIP]
-    s = u / wp.sqrt(wp.dot(u, u) + eps * eps)
+    pf = pair_frame(x, row, rot, trans, drot, rot_prev, trans_prev, node_normals[run, i], params[run, P_SLIP])
     g_out[row, i] = -sp.phi
-    phi_q_out[row, i] = A * sp.grad
-    b_out[row, i] = A * sp.normal - params[run, P_FRICTION] * (V * s)
-    normal_out[row, i] = R * sp.normal
+    phi_q_out[row, i] = pf.A * sp.grad
+    b_out[row, i] = pf.A * sp.normal - params[run, P_FRICTION] * (pf.V * pf.s)
+    normal_out[row, i] = rot[row] * sp.normal
 
 
 @wp.kernel
@@ -166,35 +146,16 @@ def fe_pair_tangent(
     k = int(batch[row, B_ROW])
     run = int(batch[row, B_RUN])
     x = nodes[run, i]
-    R = rot[row]
-    t = trans[row]
-    y = wp.transpose(R) * (x - t)
-    f = face_cache[run, k, i]
+    y = wp.transpose(rot[row]) * (x - trans[row])
     # the walk from the cached face settles at once (the same pose found it)
-    foot = walk_to_foot(y, f, fverts, fnormals, ffaces, fadj)
+    foot = walk_to_foot(y, face_cache[run, k, i], fverts, fnormals, ffaces, fadj)
     if foot.found != 1:
         return
     corners = face_corners(foot.face, fverts, ffaces)
     sp = surface_point(y, foot.bary, foot.s, corners, face_normals(foot.face, fnormals), 1)
-    r = x - t
-    A = coordinate_rows(R, drot, row, r)
-    V = velocity_rows(drot, row, y)
-    n_in = node_normals[run, i]
-    Rp = rot_prev[row]
-    delta = x - (trans_prev[row] + Rp * y)
-    u = delta - wp.dot(delta, n_in) * n_in
-    eps = params[run, P_SLIP]
-    m = wp.sqrt(wp.dot(u, u) + eps * eps)
-    s = u / m
+    pf = pair_frame(x, row, rot, trans, drot, rot_prev, trans_prev, node_normals[run, i], params[run, P_SLIP])
     mu = params[run, P_FRICTION]
-    Mds = (wp.identity(3, dtype=wp.float64) - wp.outer(s, s)) / m
-    P = wp.identity(3, dtype=wp.float64) - wp.outer(n_in, n_in)
-    ds_dq = Mds * (-(P * Rp)) * wp.transpose(A)
-    Dt = fn * (_normal_turn(A, sp.dnormal, sp.normal, drot, d2rot, row, r))
-    Dt = Dt - mu * fn * (V * ds_dq + _friction_lever(A, s, y, drot, d2rot, row))
-    ds_dqp = Mds * (-P) * wp.transpose(velocity_rows(drot_prev, row, y))
-    Lt = -mu * fn * (V * ds_dqp)
-    for j in range(6):
-        for l in range(6):
-            wp.atomic_add(tangent, row, 6 * j + l, Dt[j, l])
-            wp.atomic_add(tangent, row, 36 + 6 * j + l, Lt[j, l])
+    ds_dq, ds_dqp = direction_rows(pf, drot_prev, row)
+    Dt = fn * (normal_turn(pf.A, sp.dnormal, sp.normal, drot, d2rot, row, pf.r))
+    Dt = Dt - mu * fn * (pf.V * ds_dq + friction_lever(pf.A, pf.s, pf.y, drot, d2rot, row))
+    add_tangents(tangent, row, 0, Dt, 36, -mu * fn * (pf.V * ds_dqp))
