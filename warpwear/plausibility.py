@@ -263,6 +263,13 @@ def check_bounds(s, *, refuse: bool = False) -> None:
         )
 
 
+def _file_coordinates(frame, point_mm: np.ndarray) -> list[float]:
+    """``point_mm`` (a part's frame, mm) back in the coordinates and units of its file (``frame``: the
+    part's :class:`~warpwear.geometry.mesh_io.MeshFrame`), rounded to 0.01 as a value to type in the
+    configuration (``+ 0.0``: no ``-0.0``)."""
+    return [round(float(c), 2) + 0.0 for c in np.linalg.solve(frame.transform(), np.append(point_mm, 1.0))[:3]]
+
+
 def _check_femur_origin(s) -> None:
     """Refuse a declared ``femur_origin`` away from the flexion axis that the seating fits to the condyles
     (:func:`warpwear.geometry.placement.fit_flexion_axis`, in the implant's report)."""
@@ -275,7 +282,7 @@ def _check_femur_origin(s) -> None:
     off = float(np.hypot(mid[0], mid[2]))
     if off <= s.config.checks.femur_origin_tolerance_mm:
         return
-    fitted = [round(float(c), 2) for c in np.linalg.solve(frame.transform(), np.append(mid, 1.0))[:3]]
+    fitted = _file_coordinates(frame, mid)
     raise MeshError(
         f"[implant] femur_origin = {list(frame.origin)} is {off:.1f} mm from the flexion axis fitted to the "
         f"condyles of {cfg.femur_file} (its midpoint is at {fitted} in file coordinates and units): the femur "
@@ -298,7 +305,7 @@ def _check_inlay_origin(s) -> None:
     off = float(np.linalg.norm(mid))
     if off <= s.config.checks.inlay_origin_tolerance_mm:
         return
-    found = [round(float(c), 2) + 0.0 for c in np.linalg.solve(frame.transform(), np.append(mid, 1.0))[:3]]
+    found = _file_coordinates(frame, mid)
     raise MeshError(
         f"[implant] inlay_origin = {list(frame.origin)} is {off:.1f} mm (AP {mid[0]:+.1f}, ML {mid[1]:+.1f}, "
         f"vertical {mid[2]:+.1f} mm) from the midpoint of the two dish minima of {cfg.inlay_file} (at {found} in "

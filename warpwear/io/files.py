@@ -15,10 +15,8 @@ from __future__ import annotations
 import csv
 import dataclasses
 import datetime as _dt
-import enum
 import io
 import json
-import math
 import os
 import secrets
 import shutil
@@ -29,6 +27,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from .plain import jsonable, tomlable
 
 __all__ = [
     "result_folder",
@@ -238,60 +238,6 @@ def result_folder(final: str | os.PathLike, *, keep_previous: bool = True) -> It
 # --------------------------------------------------------------------------------------------------
 
 
-def _where(path: str) -> str:
-    return f" at {path}" if path else ""
-
-
-def _jsonable(obj: Any, path: str = "") -> Any:
-    """Plain JSON types from numpy, dataclasses, paths, enums; NaN and +-inf become ``None``."""
-    if obj is None or isinstance(obj, (bool, str)):
-        return obj
-    if isinstance(obj, int):
-        return int(obj)
-    if isinstance(obj, float):
-        return float(obj) if math.isfinite(obj) else None
-    if isinstance(obj, np.generic):
-        if isinstance(obj, np.complexfloating):
-            raise TypeError(f"cannot write the complex number {obj!r}{_where(path)} to JSON")
-        if isinstance(obj, np.datetime64):
-            return str(obj)
-        return _jsonable(obj.item(), path)
-    if isinstance(obj, enum.Enum):
-        return _jsonable(obj.value, path)
-    if isinstance(obj, os.PathLike):
-        return os.fspath(obj)
-    if isinstance(obj, (_dt.datetime, _dt.date, _dt.time)):
-        return obj.isoformat()
-    if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
-        obj = {f.name: getattr(obj, f.name) for f in dataclasses.fields(obj)}
-    if isinstance(obj, Mapping):
-        out: dict[str, Any] = {}
-        for key, value in obj.items():
-            k = key.item() if isinstance(key, np.generic) else key
-            if isinstance(k, enum.Enum):
-                k = k.value
-            if not isinstance(k, (str, int, float, bool)) and k is not None:
-                raise TypeError(f"cannot use the key {key!r}{_where(path)} in JSON: keys must be strings")
-            sk = k if isinstance(k, str) else json.dumps(k)
-            if sk in out:
-                raise ValueError(f"the keys{_where(path)} collide as JSON strings: {sk!r} appears twice")
-            out[sk] = _jsonable(value, f"{path}[{key!r}]")
-        return out
-    if isinstance(obj, (set, frozenset)):
-        try:
-            obj = sorted(obj)
-        except TypeError:
-            obj = list(obj)
-    if isinstance(obj, (list, tuple)):
-        return [_jsonable(v, f"{path}[{i}]") for i, v in enumerate(obj)]
-    if isinstance(obj, np.ndarray) or hasattr(obj, "__array__"):
-        arr = np.asarray(obj)
-        if np.iscomplexobj(arr):
-            raise TypeError(f"cannot write the complex array{_where(path)} to JSON")
-        return _jsonable(arr.tolist(), path)
-    raise TypeError(f"cannot write an object of type {type(obj).__name__}{_where(path)} to JSON")
-
-
 def write_json(path: str | os.PathLike, obj: Any) -> Path:
     """Write ``obj`` as JSON (sorted keys, indent 2, trailing newline) atomically; return ``path``.
 
@@ -300,51 +246,8 @@ def write_json(path: str | os.PathLike, obj: Any) -> Path:
     Anything else that JSON cannot hold raises :class:`TypeError` naming where it sits in ``obj``,
     before anything is written.
     """
-    text = json.dumps(_jsonable(obj), sort_keys=True, indent=2, allow_nan=False, ensure_ascii=False)
+    text = json.dumps(jsonable(obj), sort_keys=True, indent=2, allow_nan=False, ensure_ascii=False)
     return atomic_write_text(path, text + "\n")
-
-
-def _tomlable(obj: Any, path: str = "") -> Any:
-    """Plain TOML types from numpy, tuples, dataclasses, paths, enums; ``None`` values are dropped from tables."""
-    if isinstance(obj, (bool, str, int, float, _dt.datetime, _dt.date, _dt.time)):
-        return obj
-    if obj is None:
-        raise ValueError(f"TOML has no null: the None{_where(path)} inside an array cannot be written")
-    if isinstance(obj, np.generic):
-        if isinstance(obj, np.complexfloating):
-            raise TypeError(f"cannot write the complex number {obj!r}{_where(path)} to TOML")
-        if isinstance(obj, np.datetime64):
-            return str(obj)
-        return _tomlable(obj.item(), path)
-    if isinstance(obj, enum.Enum):
-        return _tomlable(obj.value, path)
-    if isinstance(obj, os.PathLike):
-        return os.fspath(obj)
-    if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
-        obj = {f.name: getattr(obj, f.name) for f in dataclasses.fields(obj)}
-    if isinstance(obj, Mapping):
-        out: dict[str, Any] = {}
-        for key, value in obj.items():
-            k = key.item() if isinstance(key, np.generic) else key
-            if not isinstance(k, str):
-                raise TypeError(f"cannot use the key {key!r}{_where(path)} in TOML: keys must be strings")
-            if value is None:
-                continue
-            out[k] = _tomlable(value, f"{path}[{k!r}]")
-        return out
-    if isinstance(obj, (set, frozenset)):
-        try:
-            obj = sorted(obj)
-        except TypeError:
-            obj = list(obj)
-    if isinstance(obj, (list, tuple)):
-        return [_tomlable(v, f"{path}[{i}]") for i, v in enumerate(obj)]
-    if isinstance(obj, np.ndarray) or hasattr(obj, "__array__"):
-        arr = np.asarray(obj)
-        if np.iscomplexobj(arr):
-            raise TypeError(f"cannot write the complex array{_where(path)} to TOML")
-        return _tomlable(arr.tolist(), path)
-    raise TypeError(f"cannot write an object of type {type(obj).__name__}{_where(path)} to TOML")
 
 
 def write_toml(path: str | os.PathLike, obj: Mapping[str, Any], *, header: str | None = None) -> Path:
@@ -361,7 +264,7 @@ def write_toml(path: str | os.PathLike, obj: Mapping[str, Any], *, header: str |
 
     if not (isinstance(obj, Mapping) or (dataclasses.is_dataclass(obj) and not isinstance(obj, type))):
         raise TypeError(f"the top level of a TOML document must be a mapping, not {type(obj).__name__}")
-    text = tomli_w.dumps(_tomlable(obj))
+    text = tomli_w.dumps(tomlable(obj))
     if header:
         text = "".join(f"# {line}".rstrip() + "\n" for line in header.splitlines()) + "\n" + text
     return atomic_write_text(path, text)
