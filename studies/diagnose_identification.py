@@ -8,6 +8,7 @@ and diagnosed blind with the whole registry.
 
     python studies/diagnose_identification.py [--cases N] [--null N] [--outside N] [--seed S]
                                               [--out DIR] [--smoke] [--effects ...] [--device cpu]
+                                              [--jobs J]
 
 Resumable: every case is written to ``DIR/<effect>-<case>.json`` as soon as it is diagnosed (whole or not
 at all) and skipped when the study is run again; the table is made from every file in ``DIR``. Prints per
@@ -15,7 +16,11 @@ effect: the cases, the rate the diagnosis names what was hidden (nothing, for no
 outside the registry), the rate it also recovers the magnitude within 20 % of the effect, and the rate of
 a gain on the held-out measures; then the goals of issue 14 (in-registry named >= 95 %, magnitude within
 20 %, noise only "no significant discrepancy" >= 95 %, outside the registry never named).
---smoke: one case of three effects (a test runs it). Units: as warpwear.diagnose.
+The cases run case-major (case 0 of every effect, then case 1, ...), so that a study stopped early
+has about as many cases of each effect. ``--jobs J`` diagnoses J cases at once in processes of their
+own (each with its model cache, its causes fitted one at a time, BLAS and XLA held to one thread): the
+verdicts are those of the serial study, as every case depends on its seed only.
+--smoke: one case of three effects. Units: as warpwear.diagnose.
 """
 
 from __future__ import annotations
@@ -45,17 +50,91 @@ def _row_json(r: dict) -> dict:
     return out
 
 
-def _run_case(effect, seed, folder: Path, cache, generator, config) -> dict:
+def _run_case(effect, seed, folder: Path, cache, generator, config, options=None) -> dict:
     from warpwear.diagnose.trials import run_trial
 
     try:
-        r = run_trial(effect, seed, config=config, generator=generator, cache=cache, noise="bench")
+        r = run_trial(
+            effect, seed, config=config, generator=generator, cache=cache, noise="bench", options=options
+        )
         cpu = r["diagnosis"].seconds.get("cpu", float("nan"))
         row = _row_json(r) | {"cpu_s": cpu}
     except Exception as err:  # noqa: BLE001 (a failed case is a result of the study, not its end)
         row = {"effect": effect, "seed": seed, "truth": {}, "named_causes": [], "verdict": f"error: {err!r}"}
         row |= {"identified": False, "recovered": False, "held_out_gain": False, "seconds": float("nan")}
     return row
+
+
+def _todo(args) -> list[tuple]:
+    """(effect, tag, case, seed) of every case not yet in ``args.out``, case-major."""
+    effects = _effects(args)
+    todo = []
+    for c in range(max((n for _, n in effects), default=0)):
+        for i, (effect, cases) in enumerate(effects):
+            tag = "none" if effect is None else effect
+            if c < cases and not (args.out / f"{tag}-{c:03d}.json").is_file():
+                todo.append((effect, tag, c, args.seed + 1000 * i + c))
+    return todo
+
+
+class _Worker:
+    """The models of one process of the study (a cache, the generator, the trial configuration)."""
+
+    state: dict = {}
+
+    @classmethod
+    def start(cls, device, workers: int) -> None:
+        from warpwear.diagnose.cache import ModelCache
+        from warpwear.diagnose.model import DiagnoseOptions
+        from warpwear.diagnose.trials import study_generator, trial_config
+
+        cfg = trial_config()
+        if device:
+            cfg = cfg.replace(device=device)
+        cls.state = {
+            "cfg": cfg,
+            "generator": study_generator(cfg),
+            "cache": ModelCache(3),
+            "options": DiagnoseOptions(workers=workers),
+        }
+
+    @classmethod
+    def case(cls, effect, tag, c, seed, out: Path) -> str:
+        from warpwear.io.files import write_json
+
+        st = cls.state
+        row = _run_case(effect, seed, out, st["cache"], st["generator"], st["cfg"], st["options"])
+        write_json(out / f"{tag}-{c:03d}.json", row)
+        line = (
+            f"{tag:20s} case {c}: named {row['named_causes']} verdict {row['verdict']} truth "
+            f"{row['truth'].get('parameters')} fitted {row.get('fitted')} ({row['seconds']:.0f} s)"
+        )
+        print(line, flush=True)
+        return line
+
+
+def _one_thread() -> None:
+    import os
+
+    for k in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+        os.environ[k] = "1"
+    os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " --xla_cpu_multi_thread_eigen=false").strip()
+
+
+def _init(device) -> None:
+    _one_thread()
+    _Worker.start(device, 1)
+
+
+def _parallel(todo: list, args) -> None:
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+
+    ctx = mp.get_context("spawn")
+    with ProcessPoolExecutor(args.jobs, mp_context=ctx, initializer=_init, initargs=(args.device,)) as pool:
+        futures = [pool.submit(_Worker.case, *item, args.out) for item in todo]
+        for f in as_completed(futures):
+            f.result()
 
 
 def _table(out: Path) -> dict:
@@ -107,32 +186,18 @@ def main(argv=None) -> dict:
         "--effects", nargs="*", default=None, help="effects to try (cause names, none, third-body ...)"
     )
     ap.add_argument("--device", default=None, help="cpu or cuda:0")
+    ap.add_argument("--jobs", type=int, default=1, help="cases diagnosed at once, each in a process of its own")
     args = ap.parse_args(argv)
 
-    from warpwear.diagnose.cache import ModelCache
-    from warpwear.diagnose.trials import study_generator, trial_config
-    from warpwear.io.files import write_json
-
-    cfg = trial_config()
-    if args.device:
-        cfg = cfg.replace(device=args.device)
-    generator = study_generator(cfg)
     args.out.mkdir(parents=True, exist_ok=True)
-    cache = ModelCache(3)
     t0 = time.perf_counter()
-    for i, (effect, cases) in enumerate(_effects(args)):
-        tag = "none" if effect is None else effect
-        for c in range(cases):
-            path = args.out / f"{tag}-{c:03d}.json"
-            if path.is_file():
-                continue
-            row = _run_case(effect, args.seed + 1000 * i + c, args.out, cache, generator, cfg)
-            write_json(path, row)
-            print(
-                f"{tag:20s} case {c}: named {row['named_causes']} verdict {row['verdict']} truth "
-                f"{row['truth'].get('parameters')} fitted {row.get('fitted')} ({row['seconds']:.0f} s)",
-                flush=True,
-            )
+    todo = _todo(args)
+    if args.jobs > 1:
+        _parallel(todo, args)
+    else:
+        _Worker.start(args.device, 2)
+        for item in todo:
+            _Worker.case(*item, args.out)
     table = _table(args.out)
     print(f"({time.perf_counter() - t0:.0f} s)")
     return table

@@ -51,3 +51,17 @@ def test_solver_sweep_smoke():
     """The sweep over the diagnosis causes' bounds solves at its smoke size with no convergence stall."""
     out = _load("solver_sweep").main(["--smoke"])
     assert out["solves"] == 8 and out["stalls"] == 0
+
+
+def test_identification_study_runs_case_major_and_resumes(tmp_path):
+    """The identification study's cases come case-major (a study stopped early holds about as many cases of
+    each effect), with the seeds of the serial study, and a case already written is not run again."""
+    mod = _load("diagnose_identification")
+    effects = ["none", "wear-factor", "slope"]
+    args = mod.argparse.Namespace(effects=effects, cases=3, smoke=False, seed=7, out=tmp_path)
+    todo = mod._todo(args)
+    assert [(t, c) for _, t, c, _ in todo[:4]] == [("none", 0), ("wear-factor", 0), ("slope", 0), ("none", 1)]
+    assert len(todo) == 9 and len({s for *_, s in todo}) == 9
+    assert dict(((t, c), s) for _, t, c, s in todo)[("slope", 2)] == 7 + 1000 * 2 + 2
+    (tmp_path / "wear-factor-001.json").write_text("{}")
+    assert ("wear-factor", 1) not in [(t, c) for _, t, c, _ in mod._todo(args)]
