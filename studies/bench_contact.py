@@ -39,6 +39,30 @@ def _timed(fn, repeat: int):
     return best, out
 
 
+def _print(out: dict) -> None:
+    """The benchmark's figures, one line each [ms]."""
+    device, K = out["device"], out["increments"]
+    print(
+        f"contact cycle benchmark on {device}: {out['nodes']} nodes, {K} increments; Newton: {out['newton_path']}"
+    )
+    print(
+        f"  cold solve            {out['cold_solve_ms']:9.1f} ms  ({out['cold_start']} start, then "
+        f"{out['cold_newton_iterations']} cyclic Newton iterations of all increments at once)"
+    )
+    print(
+        f"  warm solve            {out['warm_solve_ms']:9.1f} ms  ({out['warm_newton_iterations']} cyclic Newton "
+        "iterations, surface worn 0.01 mm)"
+    )
+    print(f"  warm cycle + fields   {out['warm_cycle_with_fields_ms']:9.1f} ms")
+    print(f"  batched evaluation    {out['batched_evaluation_ms']:9.2f} ms  (forces + tangents, all increments)")
+    print(f"  per-node fields       {out['fields_ms']:9.2f} ms")
+    if "numpy_evaluation_ms_per_increment" in out:
+        print(
+            f"  NumPy/trimesh         {out['numpy_evaluation_ms_per_increment']:9.1f} ms per increment "
+            f"({out['numpy_over_warp_evaluation']:.0f}x the batched Warp evaluation)"
+        )
+
+
 def main(argv: list[str] | None = None) -> dict:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--device", default="cpu")
@@ -105,25 +129,7 @@ def main(argv: list[str] | None = None) -> dict:
         )
         out["numpy_evaluation_ms_per_increment"] = 1e3 * t_np
         out["numpy_over_warp_evaluation"] = t_np * K / t_eval
-    print(
-        f"contact cycle benchmark on {device}: {out['nodes']} nodes, {K} increments; Newton: {out['newton_path']}"
-    )
-    print(
-        f"  cold solve            {out['cold_solve_ms']:9.1f} ms  ({out['cold_start']} start, then "
-        f"{out['cold_newton_iterations']} cyclic Newton iterations of all increments at once)"
-    )
-    print(
-        f"  warm solve            {out['warm_solve_ms']:9.1f} ms  ({out['warm_newton_iterations']} cyclic Newton "
-        "iterations, surface worn 0.01 mm)"
-    )
-    print(f"  warm cycle + fields   {out['warm_cycle_with_fields_ms']:9.1f} ms")
-    print(f"  batched evaluation    {out['batched_evaluation_ms']:9.2f} ms  (forces + tangents, all increments)")
-    print(f"  per-node fields       {out['fields_ms']:9.2f} ms")
-    if "numpy_evaluation_ms_per_increment" in out:
-        print(
-            f"  NumPy/trimesh         {out['numpy_evaluation_ms_per_increment']:9.1f} ms per increment "
-            f"({out['numpy_over_warp_evaluation']:.0f}x the batched Warp evaluation)"
-        )
+    _print(out)
     print(json.dumps(out))
     return out
 
