@@ -217,7 +217,7 @@ def diagnose(
 ) -> Diagnosis:
     """Diagnose a loaded bundle (:func:`~warpwear.diagnose.load_bundle`) or a bundle folder.
 
-    ``causes``: the names of the causes to fit (default: the registry's causes with ``default = True``). ``progress(line)`` hears one
+    ``causes``: the names of the causes to fit (default: the whole registry). ``progress(line)`` hears one
     line per stage and per fitted cause. ``cache``: a :class:`~.cache.ModelCache` to take the nominal model
     from (a synthetic bundle made with the same cache shares it)."""
     from .bundle import load_bundle
@@ -238,7 +238,7 @@ def _diagnose(bundle, causes, opts: DiagnoseOptions, device, progress, cache) ->
         )
     if ctx.meas.held_out_specimen is None and ctx.meas.held_out_interval is None:
         notes.append("one wear specimen and fewer than four intervals: no measure could be held out of the fit")
-    selected = {k: c for k, c in CAUSES.items() if c.default} if causes is None else {k: CAUSES[k] for k in causes}
+    selected = CAUSES if causes is None else {k: CAUSES[k] for k in causes}
     t1 = time.perf_counter()
     _say(progress, f"fitting {len(selected)} causes ({opts.workers} at a time)")
     c1 = time.process_time()

@@ -92,10 +92,6 @@ class Cause:
         ``tau_Mc`` (M,) million cycles from the middle of the test; ``None``: the same motion throughout."""
         return None
 
-    #: Fitted when no causes are named (``False``: only when asked for by name, e.g. a cause that does not
-    #: yet evaluate on every bundle).
-    default: bool = True
-
     def applicable(self, bundle) -> str | None:
         """Why the cause cannot be fitted to this bundle (``None``: it can)."""
         return None

@@ -7,9 +7,10 @@ and IE in displacement control over the whole test. Each trace is smoothed as it
 drive's own (the commanded flexion and axial force, the nominal model's AP and IE): the departure cut
 after its first :data:`HARMONICS` Fourier harmonics, added back to the drive's trace. Cutting the trace
 itself would ring at the steps of the ISO 14243-1 force profile (by +-100 N at 12 harmonics, down to a
-negative axial force at 98 % of the cycle: the femur lifted off on a noise-only bundle). Nothing is fitted; but the drive takes its AP and IE shapes from the very traces it is
-compared with, so its BIC counts their Fourier coefficients as its degrees of freedom (2 x (2 H + 1)):
-on data the nominal model explains, copying the noise of the traces does not pass for evidence.
+negative axial force at 98 % of the cycle: the femur lifted off on a noise-only bundle). Nothing is
+fitted; but the drive takes its AP and IE shapes from the very traces it is compared with, so its BIC
+counts their Fourier coefficients as its degrees of freedom (2 x (2 H + 1)): on data the nominal model
+explains, copying the noise of the traces does not pass for evidence.
 Units: as the bundle's kinematics (mm, deg, N)."""
 
 import numpy as np
