@@ -99,18 +99,17 @@ class _Worker:
         }
 
     @classmethod
-    def case(cls, effect, tag, c, seed, out: Path) -> str:
+    def case(cls, effect, tag, c, seed, out: Path) -> None:
         from warpwear.io.files import write_json
 
         st = cls.state
         row = _run_case(effect, seed, out, st["cache"], st["generator"], st["cfg"], st["options"])
         write_json(out / f"{tag}-{c:03d}.json", row)
-        line = (
+        print(
             f"{tag:20s} case {c}: named {row['named_causes']} verdict {row['verdict']} truth "
-            f"{row['truth'].get('parameters')} fitted {row.get('fitted')} ({row['seconds']:.0f} s)"
+            f"{row['truth'].get('parameters')} fitted {row.get('fitted')} ({row['seconds']:.0f} s)",
+            flush=True,
         )
-        print(line, flush=True)
-        return line
 
 
 def _one_thread() -> None:
