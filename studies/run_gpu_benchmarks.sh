@@ -21,7 +21,7 @@ bench() {  # name, limit [s], command...
 }
 for name in $names; do
     case $name in
-        wear) bench wear 150 python studies/bench_wear.py --device "$dev" ;;
+        wear) bench wear 120 python studies/bench_wear.py --device "$dev" --numpy-increments 1 ;;
         contact) bench contact 90 python studies/bench_contact.py --device "$dev" --no-numpy ;;
         batch) bench batch 220 python studies/bench_batch.py --device "$dev" --runs 1000 ;;
         jax) bench jax 60 python studies/bench_jax.py --device "$dev" ;;
