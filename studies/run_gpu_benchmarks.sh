@@ -27,7 +27,7 @@ for name in $names; do
         jax) bench jax 60 python studies/bench_jax.py --device "$dev" ;;
         fe) bench fe 150 python studies/bench_fe.py --device "$dev" ;;
         sensitivity) bench sensitivity 90 python studies/bench_sensitivity.py --device "$dev" ;;
-        diagnose) bench diagnose 150 python studies/bench_diagnose.py --device "$dev" --smoke ;;
+        diagnose) bench diagnose 200 python studies/bench_diagnose.py --device "$dev" ;;
         *) echo "unknown benchmark $name" ;;
     esac
 done
