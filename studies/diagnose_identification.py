@@ -8,7 +8,7 @@ and diagnosed blind with the whole registry.
 
     python studies/diagnose_identification.py [--cases N] [--null N] [--outside N] [--seed S]
                                               [--out DIR] [--smoke] [--effects ...] [--device cpu]
-                                              [--jobs J]
+                                              [--jobs J] [--scan-read]
 
 Resumable: every case is written to ``DIR/<effect>-<case>.json`` as soon as it is diagnosed (whole or not
 at all) and skipped when the study is run again; the table is made from every file in ``DIR``. Prints per
@@ -83,7 +83,7 @@ class _Worker:
     state: dict = {}
 
     @classmethod
-    def start(cls, device, workers: int) -> None:
+    def start(cls, device, workers: int, scan_read: bool = False) -> None:
         from warpwear.diagnose.cache import ModelCache
         from warpwear.diagnose.model import DiagnoseOptions
         from warpwear.diagnose.trials import study_generator, trial_config
@@ -95,7 +95,7 @@ class _Worker:
             "cfg": cfg,
             "generator": study_generator(cfg),
             "cache": ModelCache(3),
-            "options": DiagnoseOptions(workers=workers),
+            "options": DiagnoseOptions(workers=workers, scan_read=scan_read),
         }
 
     @classmethod
@@ -120,9 +120,9 @@ def _one_thread() -> None:
     os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " --xla_cpu_multi_thread_eigen=false").strip()
 
 
-def _init(device) -> None:
+def _init(device, scan_read: bool) -> None:
     _one_thread()
-    _Worker.start(device, 1)
+    _Worker.start(device, 1, scan_read)
 
 
 def _parallel(todo: list, args) -> None:
@@ -130,7 +130,8 @@ def _parallel(todo: list, args) -> None:
     from concurrent.futures import ProcessPoolExecutor, as_completed
 
     ctx = mp.get_context("spawn")
-    with ProcessPoolExecutor(args.jobs, mp_context=ctx, initializer=_init, initargs=(args.device,)) as pool:
+    init = (args.device, args.scan_read)
+    with ProcessPoolExecutor(args.jobs, mp_context=ctx, initializer=_init, initargs=init) as pool:
         futures = [pool.submit(_Worker.case, *item, args.out) for item in todo]
         for f in as_completed(futures):
             f.result()
@@ -186,6 +187,9 @@ def main(argv=None) -> dict:
     )
     ap.add_argument("--device", default=None, help="cpu or cuda:0")
     ap.add_argument("--jobs", type=int, default=1, help="cases diagnosed at once, each in a process of its own")
+    ap.add_argument(
+        "--scan-read", action="store_true", help="compare the maps as the scan chain reads them (DiagnoseOptions)"
+    )
     args = ap.parse_args(argv)
 
     args.out.mkdir(parents=True, exist_ok=True)
@@ -194,7 +198,7 @@ def main(argv=None) -> dict:
     if args.jobs > 1:
         _parallel(todo, args)
     else:
-        _Worker.start(args.device, 2)
+        _Worker.start(args.device, 2, args.scan_read)
         for item in todo:
             _Worker.case(*item, args.out)
     table = _table(args.out)

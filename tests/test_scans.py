@@ -188,3 +188,39 @@ def test_icp_ends_a_pairing_cycle_at_its_best_pose():
     _, t_tight, tight = icp(*args, tol=1e-9, **kw)
     assert tight.converged and tight.cycle == 2 and tight.iterations < 20
     np.testing.assert_allclose(t_tight, t, atol=1e-12)
+
+
+def test_read_operator_is_the_scan_chain_on_a_curved_scar():
+    """The chain's read of a depth field is its read operator applied to it (to rounding), and on a Gaussian
+    scar (0.2 mm deep, sigma 3 mm) a plane fit over 1.2 mm reads the deepest node low: by R^2 / (4 sigma^2)
+    = 4.0 % on the smooth scar, and h^2 / (8 sigma^2) = 1.1 % more between the 0.9 mm nodes (h) of the
+    piecewise-linear surface, the shortfall the node-by-node comparison would take for physics."""
+    from warpwear.diagnose.scans import height_read_operator
+
+    rng = np.random.default_rng(1)
+    g = np.arange(-9.0, 9.01, 0.9)
+    nodes = np.array(np.meshgrid(g, g)).reshape(2, -1).T
+    depth = 0.2 * np.exp(-np.sum(nodes**2, axis=1) / (2 * 3.0**2))
+    pts = rng.uniform(-10.0, 10.0, (30_000, 2))
+    up = np.tile([0.0, 0.0, 1.0], (len(pts), 1))
+    before = ScanData(np.column_stack([pts, np.zeros(len(pts))]), up)
+    H = height_read_operator(before, nodes, radius_mm=1.2)
+    # the scan moved down by the depth field, linear between the nodes as the model's surface is
+    from scipy.interpolate import LinearNDInterpolator
+
+    z = -LinearNDInterpolator(nodes, depth)(pts)
+    after = ScanData(np.column_stack([pts, z]), up)
+    read = surface_height(before, nodes, radius_mm=1.2) - surface_height(after, nodes, radius_mm=1.2)
+    inner = np.max(np.abs(nodes), axis=1) < 8.0
+    np.testing.assert_allclose(H.apply(depth)[inner], read[inner], atol=1e-12)
+    deepest = int(np.argmax(depth))
+    assert 1.0 - read[deepest] / depth[deepest] == pytest.approx((1.2**2 / 4 + 0.9**2 / 8) / 3.0**2, abs=0.005)
+    # the JAX form (the residuals of the fits) is the same operator
+    import jax
+
+    jax.config.update("jax_enable_x64", True)  # as warpwear.diagnose runs
+    jnp = jax.numpy
+    np.testing.assert_allclose(np.asarray(H.apply(jnp.asarray(depth), xp=jnp)), H.apply(depth), atol=1e-15)
+    # a mesh scan is read at the node itself
+    mesh = ScanData.from_mesh(trimesh.creation.icosphere(subdivisions=4, radius=20.0))
+    np.testing.assert_array_equal(height_read_operator(mesh, nodes).apply(depth), depth)

@@ -224,11 +224,14 @@ def diagnose(
     out: Path | None = typer.Option(None, "--out", help="Report folder (default: results/diagnose-<bundle>)."),
     device: str | None = typer.Option(None, "--device", help="cpu or cuda:0 (default: the bundle config's)."),
     cause: list[str] | None = typer.Option(None, "--cause", help="Fit only these causes (repeatable)."),
+    scan_read: bool = typer.Option(
+        False, "--scan-read", help="Compare the deviation maps as the scan chain reads them (its plane fits)."
+    ),
     *,
     ctx: dict,
 ) -> None:
     """What the model gets wrong on a bench test, the likely cause, and the gain from fixing it."""
-    from .diagnose import load_bundle
+    from .diagnose import DiagnoseOptions, load_bundle
     from .diagnose.causes import CAUSES
     from .diagnose.engine import diagnose as run_diagnose
     from .diagnose.report import write_report
@@ -248,7 +251,8 @@ def diagnose(
         f"{len(b.test.wear_specimens)} wear specimens"
     )
 
-    d = run_diagnose(b, causes=cause or None, device=device, progress=typer.echo)
+    opts = DiagnoseOptions(scan_read=scan_read)
+    d = run_diagnose(b, causes=cause or None, options=opts, device=device, progress=typer.echo)
     folder = write_report(d, target)
     typer.echo(
         f"verdict: {d.verdict}"

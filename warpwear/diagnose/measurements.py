@@ -90,6 +90,10 @@ class Measurements:
     map_planes: dict[str, tuple] = field(default_factory=dict)
     """Specimen -> (centre (2,) [mm], covariance (3, 3)) of the plane (height and tilt) its alignment leaves
     uncertain: the residuals allow for it (:mod:`.residuals`)."""
+    map_reads: dict[str, object] = field(default_factory=dict)
+    """Specimen -> how its scan chain reads a depth field at the nodes
+    (:class:`~warpwear.diagnose.scans.ReadOperator`): with :attr:`~.model.DiagnoseOptions.scan_read` the
+    model's deviation is compared as the chain reads it."""
     gravimetry: object = None
     """The :class:`~warpwear.diagnose.gravimetry.GravimetryResult`."""
     held_out_specimen: str | None = None
@@ -150,12 +154,22 @@ def _map_noise(maps: dict, scanner_mm: float, noise: dict, labels: np.ndarray) -
     return sig
 
 
-def _scan_maps(bundle, model) -> tuple[dict, dict, dict]:
-    """Each specimen's deviation map from its scans (NaN off the articulating surface), its noise and its
-    alignment's plane covariance."""
-    from .scans import default_reference_mask, load_scan, reference_plane_covariance, scan_deviation
+_HEIGHT = {"radius_mm": 1.2}
+"""The surface-height read of the diagnosis' scan chain (:func:`~warpwear.diagnose.scans.surface_height`)."""
 
-    maps, noise, planes = {}, {}, {}
+
+def _scan_maps(bundle, model) -> tuple[dict, dict, dict, dict]:
+    """Each specimen's deviation map from its scans (NaN off the articulating surface), its noise, its
+    alignment's plane covariance and its chain's read operator (from the after-scan in the model frame)."""
+    from .scans import (
+        default_reference_mask,
+        height_read_operator,
+        load_scan,
+        reference_plane_covariance,
+        scan_deviation,
+    )
+
+    maps, noise, planes, reads = {}, {}, {}, {}
     for spec, (before, after) in bundle.scans.items():
         after_scan = load_scan(after)
         # the whole-inlay stage is a coarse alignment (the worn surface pulls on it); the plateau stage
@@ -167,30 +181,33 @@ def _scan_maps(bundle, model) -> tuple[dict, dict, dict]:
             model.nodes_xy,
             registration_options={"tol": 1e-4, "max_iterations": 200},
             alignment_options={"tol": 1e-4, "max_iterations": 200},
-            height_options={"radius_mm": 1.2},
+            height_options=_HEIGHT,
         )
         maps[spec] = np.where(model.articulating_mask, d.deviation_mm, np.nan)
         noise[spec] = float(d.noise_mm)
         placed = d.alignment.apply(after_scan)
         ref = placed.points[np.asarray(default_reference_mask(placed.points, placed.normals), dtype=bool)]
         planes[spec] = reference_plane_covariance(ref, d.alignment.reference_rms_mm)
-    return maps, noise, planes
+        reads[spec] = height_read_operator(placed, model.nodes_xy, **_HEIGHT)
+    return maps, noise, planes, reads
 
 
-def deviation_maps(bundle, model) -> tuple[dict, dict, dict]:
+def deviation_maps(bundle, model) -> tuple[dict, dict, dict, dict]:
     """The bundle's deviation maps at the model's nodes, their noise [mm] and, for scanned specimens, how
-    well their alignment fixes the maps' height and tilt (:func:`~.scans.reference_plane_covariance`)."""
+    well their alignment fixes the maps' height and tilt (:func:`~.scans.reference_plane_covariance`) and
+    how their scan chain reads a depth field (:func:`~.scans.height_read_operator`)."""
     if bundle.scans:
-        maps, noise, planes = _scan_maps(bundle, model)
-        return maps, _map_noise(maps, bundle.uncertainty.scanner_mm, noise, model.region_labels), planes
+        maps, noise, planes, reads = _scan_maps(bundle, model)
+        sig = _map_noise(maps, bundle.uncertainty.scanner_mm, noise, model.region_labels)
+        return maps, sig, planes, reads
     if bundle.deviation_map is not None:
         from scipy.interpolate import griddata
 
         dm = bundle.deviation_map
         v = griddata(np.column_stack([dm.x_mm, dm.y_mm]), dm.deviation_mm, model.nodes_xy, method="linear")
         maps = {"bundle": np.where(model.articulating_mask, v, np.nan)}
-        return maps, {"bundle": np.full(len(v), bundle.uncertainty.scanner_mm * np.sqrt(2.0))}, {}
-    return {}, {}, {}
+        return maps, {"bundle": np.full(len(v), bundle.uncertainty.scanner_mm * np.sqrt(2.0))}, {}, {}
+    return {}, {}, {}, {}
 
 
 def _balance_rate_std(grav) -> float:
@@ -232,7 +249,7 @@ def measurements_from_bundle(bundle, model, maps=None) -> Measurements:
     # the regression's standard error estimated from a handful of points is itself uncertain: never trust
     # it below what the balance alone gives
     rstd = np.maximum(rstd, _balance_rate_std(grav))
-    maps, sig, planes = maps if maps is not None else deviation_maps(bundle, model)
+    maps, sig, planes, reads = maps if maps is not None else deviation_maps(bundle, model)
     starts = np.concatenate([[0.0], ends[:-1]])
     weights = np.array([step_weights(model.steps, s, e) for s, e in zip(starts, ends, strict=True)])
     return Measurements(
@@ -255,6 +272,7 @@ def measurements_from_bundle(bundle, model, maps=None) -> Measurements:
         held_out_specimen=specs[-1] if len(specs) >= 2 else None,
         held_out_interval=len(ends) - 1 if len(ends) >= 4 else None,
         map_planes=planes,
+        map_reads=reads,
         nodes_xy=np.asarray(model.nodes_xy),
         interval_weights=weights.reshape(len(ends), len(model.steps)),
         intervals_flexion_deg=inter["flexion_deg"],

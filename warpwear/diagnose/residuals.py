@@ -16,6 +16,7 @@ from .model import DiagnoseOptions, Measurements, Prediction, TestModel
 
 __all__ = [
     "residuals",
+    "model_map",
     "with_modes",
     "mode_amplitudes",
     "chi_square",
@@ -61,6 +62,14 @@ def _grav_terms(pred: Prediction, meas: Measurements, opts: DiagnoseOptions, nom
     return (jnp.asarray(meas.wear_rate_mm3_per_Mc[sel]) - pred.wear_rate_mm3_per_Mc) / sig
 
 
+def model_map(pred: Prediction, meas: Measurements, opts: DiagnoseOptions, spec: str, xp=np):
+    """The model's deviation map of specimen ``spec`` as it is compared with the measured one (N,) [mm]: as
+    the scan chain reads it (:attr:`~.model.DiagnoseOptions.scan_read`, where the specimen was scanned), or
+    node by node."""
+    read = meas.map_reads.get(spec) if opts.scan_read else None
+    return pred.deviation_mm if read is None else read.apply(pred.deviation_mm, xp=xp)
+
+
 def _map_terms(pred: Prediction, meas: Measurements, opts: DiagnoseOptions, which: str):
     """Standardised residuals of the deviation maps. A scanned specimen's map may sit on a plane (height and
     tilt) its alignment left uncertain: the plane that best explains its residuals under the alignment's
@@ -77,7 +86,7 @@ def _map_terms(pred: Prediction, meas: Measurements, opts: DiagnoseOptions, whic
         sig = np.sqrt(
             meas.map_sigma_mm[spec][ok] ** 2 + opts.map_tolerance_mm**2 + (opts.map_rel_tolerance * m[ok]) ** 2
         )
-        r = (jnp.asarray(m[ok]) - pred.deviation_mm[ok]) / sig
+        r = (jnp.asarray(m[ok]) - model_map(pred, meas, opts, spec, xp=jnp)[ok]) / sig
         if spec in meas.map_planes:
             centre, cov = meas.map_planes[spec]
             xy = np.asarray(meas.nodes_xy)[ok] - centre
