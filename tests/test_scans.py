@@ -224,3 +224,22 @@ def test_read_operator_is_the_scan_chain_on_a_curved_scar():
     # a mesh scan is read at the node itself
     mesh = ScanData.from_mesh(trimesh.creation.icosphere(subdivisions=4, radius=20.0))
     np.testing.assert_array_equal(height_read_operator(mesh, nodes).apply(depth), depth)
+
+
+def test_the_fits_compare_the_model_as_the_chain_reads_it_only_when_asked():
+    """``DiagnoseOptions.scan_read`` makes the map residuals see ``H d`` (the chain's read of the model's
+    map) for a scanned specimen, and the model's own map otherwise (off, or a specimen without scans)."""
+    from types import SimpleNamespace
+
+    from warpwear.diagnose.model import DiagnoseOptions
+    from warpwear.diagnose.residuals import model_map
+    from warpwear.diagnose.scans import ReadOperator
+
+    n = 5
+    half = ReadOperator(np.arange(n), np.arange(n), np.full(n, 0.5), n)
+    pred = SimpleNamespace(deviation_mm=np.linspace(0.0, 0.2, n))
+    meas = SimpleNamespace(map_reads={"A": half})
+    on, off = DiagnoseOptions(scan_read=True), DiagnoseOptions()
+    np.testing.assert_allclose(model_map(pred, meas, on, "A"), 0.5 * pred.deviation_mm)
+    np.testing.assert_array_equal(model_map(pred, meas, off, "A"), pred.deviation_mm)
+    np.testing.assert_array_equal(model_map(pred, meas, on, "bundle"), pred.deviation_mm)
