@@ -14,8 +14,10 @@ from .model import Measurements, Prediction, TestModel
 __all__ = ["compare"]
 
 
-def compare(pred: Prediction, meas: Measurements, model: TestModel) -> dict:
-    """How far a prediction is from every measurement, in the measurement's own terms."""
+def compare(pred: Prediction, meas: Measurements, model: TestModel, opts=None) -> dict:
+    """How far a prediction is from every measurement, in the measurement's own terms (a map as the fits
+    compare it: read by the scan chain with ``opts.scan_read``, :func:`~.residuals.model_map`)."""
+    from .residuals import model_map
     out: dict = {"kinematics": {}, "gravimetry": {}, "deviation map": {}}
     for name, m, p, s, unit in (
         ("ap", meas.ap_mm, pred.ap_mm, meas.sigma_ap_mm, "mm"),
@@ -65,7 +67,8 @@ def compare(pred: Prediction, meas: Measurements, model: TestModel) -> dict:
     xy = model.nodes_xy
     for spec_name, m in meas.maps.items():
         ok = np.isfinite(m)
-        mm, pp = m[ok], np.asarray(pred.deviation_mm)[ok]
+        pp = pred.deviation_mm if opts is None else model_map(pred, meas, opts, spec_name)
+        mm, pp = m[ok], np.asarray(pp)[ok]
         a = model.areas[ok]
         entry = {
             "rms_difference_mm": float(np.sqrt(np.mean((mm - pp) ** 2))),
