@@ -32,6 +32,13 @@ def _face_normals(scan: ScanData) -> np.ndarray:
     return n
 
 
+def plane_is_posed(singular_values, n: int, radius_mm: float) -> bool:
+    """Whether a patch of ``n`` points within ``radius_mm`` fixes a plane (the smallest singular value of
+    its design ``[1, dx, dy]`` is not that of a patch nearly on a line): the plane fit of
+    :func:`surface_height`, and its read operator (:mod:`.read`), use the plane only then."""
+    return bool(singular_values[-1] > 0.05 * radius_mm * math.sqrt(n))
+
+
 def surface_height(
     scan: ScanData,
     nodes_xy: np.ndarray,
@@ -97,7 +104,7 @@ def surface_height(
             beta, _, rank, sv = np.linalg.lstsq(A, p[:, 2], rcond=None)
             # a patch nearly on a line would extrapolate across it; a sparse patch on one side of the
             # node is held within the tangent planes' values
-            if rank == 3 and sv[-1] > 0.05 * radius_mm * math.sqrt(len(p)):
+            if rank == 3 and plane_is_posed(sv, len(p), radius_mm):
                 z[i] = min(max(beta[0], tangent.min()), tangent.max())
     return z
 

@@ -28,12 +28,12 @@ Units: mm.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
 from scipy.spatial import Delaunay, cKDTree
 
+from .deviation import plane_is_posed
 from .io import ScanData
 
 __all__ = ["ReadOperator", "height_read_operator"]
@@ -95,7 +95,7 @@ def _plane_weights(d: np.ndarray, radius_mm: float) -> np.ndarray:
     if n >= 4:
         A = np.column_stack([np.ones(n), -d])
         u, sv, vt = np.linalg.svd(A, full_matrices=False)
-        if sv[-1] > 0.05 * radius_mm * math.sqrt(n):
+        if plane_is_posed(sv, n, radius_mm):
             return (vt.T @ np.diag(1.0 / sv) @ u.T)[0]
     return np.full(n, 1.0 / n)
 
