@@ -15,6 +15,10 @@ WEAR = ("W1", "W2", "W3")
 SOAK = ("S1", "S2")
 CYCLES = np.array([0.0, 0.25e6, 0.5e6, 1e6, 1.5e6, 2e6, 2.5e6, 3e6, 3.5e6, 4e6, 4.5e6, 5e6])
 START_MASS_MG = {"W1": 15012.3, "W2": 14987.1, "W3": 15033.9, "S1": 15001.7, "S2": 14978.4}
+#: The soak-control part of the mean slope's standard uncertainty for this design [mm^3/Mc]: the slope
+#: weights (x - x_bar) / S_xx over 0.5, 1, ..., 5 Mc (S_xx = 20.625 Mc^2) applied to the mean of two soak
+#: controls (variance sigma^2 / 2 per weighing): sigma / density / sqrt(2 S_xx).
+COMMON_STD = 0.1 / DENSITY / np.sqrt(2 * 20.625)
 
 
 def uptake_mg(cycles, scale_mg=0.3):
@@ -49,8 +53,9 @@ def test_uptake_correction_recovers_exact_volumes_and_rate():
     np.testing.assert_allclose(res.mean_volume_mm3, truth, rtol=0, atol=1e-9)
     np.testing.assert_allclose(res.soak_uptake_mg, uptake_mg(CYCLES), rtol=0, atol=1e-9)
     assert res.wear_rate_mm3_per_Mc == pytest.approx(2.0, abs=1e-9)
-    lo, hi = res.wear_rate_ci95_mm3_per_Mc
-    assert lo == pytest.approx(2.0, abs=1e-9) and hi == pytest.approx(2.0, abs=1e-9)
+    lo, hi = res.wear_rate_ci95_mm3_per_Mc  # exact weighings, but the balance's share of the soak mean stays
+    half = 1.959963984540054 * COMMON_STD
+    assert lo == pytest.approx(2.0 - half, abs=1e-9) and hi == pytest.approx(2.0 + half, abs=1e-9)
     assert res.pooled_fit.intercept_mm3 == pytest.approx(0.0, abs=1e-9)
     assert res.pooled_fit.r_squared == pytest.approx(1.0, abs=1e-12)
     # 0.5 .. 5 Mc inclusive: 10 times x 3 specimens
@@ -81,23 +86,42 @@ def test_specimen_rates_and_pooled_rate_are_exact_for_different_specimens():
 
 def test_noisy_weighings_ci_covers_truth(rng):
     """With 0.1 mg balance noise, the rate lies within 6 standard errors of the truth (a bound any seed meets
-    but with probability 1e-8) and the test's 95 % interval is narrower than 0.2 mm^3/Mc."""
+    but with probability 1e-8) and inside its 95 % interval, which is never narrower than the soak-control
+    part alone.
+
+    One test's width is not bounded here (it is random and heavy-tailed: a bound of 0.2 mm^3/Mc fails for
+    1 % of seeds); ``test_ci_coverage_is_near_nominal`` bounds the median width."""
     res = process_gravimetry(table(masses(noise_mg=0.1, rng=rng)), DENSITY, balance_mg=0.1)
     lo, hi = res.wear_rate_ci95_mm3_per_Mc
     se = np.sqrt(np.mean([res.specimen_fits[w].wear_rate_std_mm3_per_Mc ** 2 for w in WEAR]) / 3)
     assert abs(res.wear_rate_mm3_per_Mc - 2.0) < 6 * se
-    assert lo < res.wear_rate_mm3_per_Mc < hi and hi - lo < 0.2
+    assert lo < res.wear_rate_mm3_per_Mc < hi
+    assert hi - lo > 2 * 1.959963984540054 * COMMON_STD  # never narrower than the shared part alone
 
 
 def test_ci_coverage_is_near_nominal(rng):
-    """Cover the truth in about 95 % of repeated noisy tests (the specimens' slopes, balance noise only)."""
+    """Cover the truth in about 95 % of repeated noisy tests (balance noise only), with a median interval
+    narrower than 0.11 mm^3/Mc, and a spread of the test's rate that the two parts of its uncertainty predict.
+
+    The interval on the slopes' scatter alone covered 88 % (4000 simulated tests): the soak-control mean is
+    common to the three specimens and does not show in their scatter. Bounds any seed meets: the coverage
+    is 94 % (4000 tests), so 85 % of 300 lies 6.6 standard deviations below; one width exceeds 0.11 with
+    probability 0.20, so 150 of 300 lie 13 standard deviations beyond the expected 59; the sample standard
+    deviation of 300 draws is within 25 % of its own (6 of its standard errors)."""
     hits = 0
     n = 300
+    widths, rates, scatter2 = [], [], []
     for _ in range(n):
         res = process_gravimetry(table(masses(noise_mg=0.1, rng=rng)), DENSITY, balance_mg=0.1)
         lo, hi = res.wear_rate_ci95_mm3_per_Mc
         hits += lo < 2.0 < hi
+        widths.append(hi - lo)
+        rates.append(res.wear_rate_mm3_per_Mc)
+        scatter2.append(np.var(list(res.specimen_wear_rates_mm3_per_Mc.values()), ddof=1))
     assert 0.85 <= hits / n <= 1.0
+    assert np.median(widths) < 0.11
+    predicted = np.sqrt(np.mean(scatter2) / 3 + COMMON_STD**2)
+    assert np.std(rates, ddof=1) == pytest.approx(predicted, rel=0.25)
 
 
 def test_balance_uncertainty_matches_monte_carlo(rng):
@@ -225,14 +249,18 @@ def test_pooled_fit_is_the_regression_of_all_pairs():
     np.testing.assert_allclose((lo, hi), (ref.slope - half, ref.slope + half), rtol=1e-10)
 
 
-def test_test_interval_is_the_t_interval_of_the_specimens_slopes():
-    """The test's 95 % interval: mean of the specimens' slopes +- t(n_w - 1) s / sqrt(n_w)."""
+def test_test_interval_combines_the_specimens_scatter_and_the_shared_soak_mean():
+    """The test's 95 % interval: mean of the specimens' slopes +- t(nu) sqrt(s^2 / n_w + u_c^2), u_c the
+    balance part of the soak-control mean (:data:`COMMON_STD` scaled to the balance), nu from
+    Welch-Satterthwaite (s^2 / n_w with n_w - 1 dof, u_c known)."""
     from scipy import stats
 
     rng = np.random.default_rng(4)
     res = process_gravimetry(table(masses((1.8, 2.0, 2.3), noise_mg=0.2, rng=rng)), DENSITY, balance_mg=0.2)
     slopes = np.array([res.specimen_fits[w].wear_rate_mm3_per_Mc for w in WEAR])
-    half = stats.t.ppf(0.975, 2) * slopes.std(ddof=1) / np.sqrt(3)
+    u_s2, u_c = slopes.var(ddof=1) / 3, 2 * COMMON_STD
+    u2 = u_s2 + u_c**2
+    half = stats.t.ppf(0.975, u2**2 / (u_s2**2 / 2)) * np.sqrt(u2)
     np.testing.assert_allclose(
         res.wear_rate_ci95_mm3_per_Mc, (slopes.mean() - half, slopes.mean() + half), rtol=1e-12
     )

@@ -12,9 +12,13 @@ The wear rate is the slope of the least-squares line of volume on cycles over 0.
 (inclusive), per specimen (robustly: a weighing whose residual exceeds :data:`OUTLIER_THRESHOLD` robust
 standard deviations is flagged and left out, see :func:`fit_wear_rate`). The test's wear rate is the
 mean of the specimens' slopes (equal to the slope of the pooled regression of every (cycles, volume)
-pair when all specimens are weighed at the same times) with the two-sided 95 % confidence interval of
-that mean from the specimens' slopes: Student's t with n_w - 1 degrees of freedom times their standard
-deviation over sqrt(n_w). The interval of the pooled regression (:attr:`GravimetryResult.pooled_fit`)
+pair when all specimens are weighed at the same times) with its two-sided 95 % confidence interval from
+two parts (GUM): the specimens' slopes' standard deviation over sqrt(n_w) (n_w - 1 degrees of freedom),
+and the balance uncertainty of the soak-control mean, which every wear specimen shares and their scatter
+therefore cannot show (known: infinite degrees of freedom). They combine in quadrature, with Student's t at
+the Welch-Satterthwaite degrees of freedom. The slopes' scatter alone covers the truth in 88 % of simulated
+three-specimen tests, the combined interval in 94 % (``tests/test_gravimetry.py``). Not included (lead): the
+soak controls' own differences in uptake, which two controls measure too poorly to use. The interval of the pooled regression (:attr:`GravimetryResult.pooled_fit`)
 treats the cumulative weighings of a specimen as independent points and its station-to-station scatter
 as noise about one line: it is anti-conservative (it covers the true rate far less often than 95 % when
 the stations differ) and is kept for reference only. With one wear specimen, that specimen's own
@@ -258,7 +262,7 @@ def process_gravimetry(
     floor = float(np.max(vol_bal))
     fits = {w: fit_wear_rate(cycles, volumes[w], robust_floor_mm3=floor, **kw) for w in table.wear_specimens}
     pooled = fit_wear_rate(np.broadcast_to(cycles, stack.shape), stack, **kw)
-    rate, ci = _specimen_mean_rate(fits)
+    rate, ci = _specimen_mean_rate(fits, _soak_slope_std(cycles, fits, sigma, n_s, rho))
     return GravimetryResult(
         cycles=cycles,
         wear_specimens=tuple(table.wear_specimens),
@@ -283,14 +287,49 @@ def process_gravimetry(
     )
 
 
-def _specimen_mean_rate(fits: dict[str, WearRateFit]) -> tuple[float, tuple[float, float]]:
-    """The mean of the specimens' slopes and its 95 % interval (t with n_w - 1 dof on the slopes; one
-    specimen: its own regression interval) [mm^3 per million cycles]."""
+def _soak_slope_std(cycles: np.ndarray, fits: dict[str, WearRateFit], sigma: float, n_s: int, rho: float) -> float:
+    """Balance standard uncertainty of the mean slope that comes from the soak-control mean [mm^3 per
+    million cycles]: the one error all wear specimens share, so that their slopes' scatter cannot see it.
+
+    The mean slope is sum_t a_t V(t) with a_t the mean over the specimens of each one's least-squares slope
+    weights (x_t - x_bar) / sum (x - x_bar)^2 over the weighings it kept (x in Mc). The soak mean enters
+    every V(t) as M(t) - M(0) over the density, M(t) the mean of n_s controls' weighings (variance
+    sigma^2 / n_s, independent in t), so its coefficient on M(t) is a_t and on M(0) minus the sum of the
+    others."""
+    x = cycles / 1e6
+    a = np.zeros_like(x)
+    for f in fits.values():
+        lo, hi = f.window_cycles
+        used = (cycles >= lo) & (cycles <= hi) & ~np.isin(cycles, np.asarray(f.outliers_cycles, dtype=np.float64))
+        xu = x[used]
+        a[used] += (xu - xu.mean()) / np.sum((xu - xu.mean()) ** 2) / len(fits)
+    ref = int(np.argmin(cycles))  # the reference weighing every difference is taken from
+    b = a.copy()
+    b[ref] = -(a.sum() - a[ref])
+    return sigma / rho * math.sqrt(float(np.sum(b**2)) / n_s)
+
+
+def _specimen_mean_rate(fits: dict[str, WearRateFit], common_std: float) -> tuple[float, tuple[float, float]]:
+    """The mean of the specimens' slopes and its 95 % interval [mm^3 per million cycles].
+
+    Two parts (GUM): the slopes' own scatter, std / sqrt(n_w) with n_w - 1 degrees of freedom, and the
+    soak-control mean they share, ``common_std`` from the balance (:func:`_soak_slope_std`, known, infinite
+    degrees of freedom), combined in quadrature with Student's t at the Welch-Satterthwaite degrees of
+    freedom. Without the shared part the interval covers the truth in 88 % of simulated tests with three
+    wear specimens, two soak controls and balance noise only, not 95 %. One specimen: its own regression
+    interval."""
     slopes = np.array([f.wear_rate_mm3_per_Mc for f in fits.values()])
     mean = float(slopes.mean())
     if len(slopes) == 1:
         return mean, next(iter(fits.values())).wear_rate_ci95_mm3_per_Mc
-    half = float(stats.t.ppf(0.975, len(slopes) - 1)) * float(slopes.std(ddof=1)) / math.sqrt(len(slopes))
+    n_w = len(slopes)
+    u_scatter2 = float(slopes.var(ddof=1)) / n_w
+    u2 = u_scatter2 + common_std**2
+    if u2 == 0.0:
+        return mean, (mean, mean)
+    dof = math.inf if u_scatter2 == 0.0 else u2**2 / (u_scatter2**2 / (n_w - 1))
+    k = float(stats.norm.ppf(0.975)) if math.isinf(dof) else float(stats.t.ppf(0.975, dof))
+    half = k * math.sqrt(u2)
     return mean, (mean - half, mean + half)
 
 
