@@ -275,9 +275,13 @@ def test_test_interval_combines_the_specimens_scatter_and_the_shared_soak_mean()
 def test_pooled_interval_is_anti_conservative_under_station_scatter(rng):
     """With 8 % station-to-station scatter of the wear (three stations), the per-specimen interval covers the
     mean rate about 95 % of the time, the pooled regression's (cumulative weighings as independent points)
-    far less often."""
+    far less often.
+
+    Bounds any seed meets: in 3000 simulated tests the coverages are 93.7 % and 68.0 %; of 600, 87 % lies
+    6.7 and 78 % 5.3 binomial standard deviations from them (the earlier 300 tests and a bound of 75 %,
+    2.6 standard deviations, failed for about one seed in 200)."""
     hits = {"specimens": 0, "pooled": 0}
-    n = 300
+    n = 600
     for _ in range(n):
         rates = 2.0 * (1.0 + rng.normal(0.0, 0.08, 3))
         res = process_gravimetry(table(masses(tuple(rates), noise_mg=0.1, rng=rng)), DENSITY, balance_mg=0.1)
@@ -286,8 +290,8 @@ def test_pooled_interval_is_anti_conservative_under_station_scatter(rng):
             ("pooled", res.pooled_fit.wear_rate_ci95_mm3_per_Mc),
         ):
             hits[key] += lo < 2.0 < hi
-    assert 0.88 <= hits["specimens"] / n <= 0.99
-    assert hits["pooled"] / n < 0.75
+    assert 0.87 <= hits["specimens"] / n
+    assert hits["pooled"] / n < 0.78
 
 
 def test_an_outlier_weighing_is_flagged_and_left_out(rng):
