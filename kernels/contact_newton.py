@@ -50,7 +50,7 @@ from .contact_pair import (
 
 wp.set_module_options({"enable_backward": False})
 
-__all__ = ["pose_frames", "contact_newton", "foot_points", "advance_odometer"]
+__all__ = ["pose_frames", "contact_newton", "foot_points", "advance_odometer", "node_moved"]
 
 
 #: ``contact_face`` of a pair beyond the reach of any contact (foot_points with ``fraction_reach``).
@@ -300,3 +300,17 @@ def advance_odometer(
         turn = wp.abs(q[3] - last[3]) + wp.abs(q[4] - last[4]) + wp.abs(q[5] - last[5])
         odometer[run, k] = odometer[run, k] + wp.length(dt) + (reach[run] + wp.length(t)) * turn
     last_pose[run, k] = q
+
+
+@wp.kernel
+def node_moved(
+    moved: wp.array(dtype=wp.float64),
+    run: int,
+    # outputs
+    odometer_at: wp.array3d(dtype=wp.float64),
+):
+    """Take the displacement ``moved[i]`` [mm] of inlay node i (a new surface of ``run``) off the odometer
+    reading of its pair at every increment k, so that the motion since the pair's clearance was measured
+    includes it (the node can have come that much closer to the femur); launch over (increments, nodes)."""
+    k, i = wp.tid()
+    odometer_at[run, k, i] = odometer_at[run, k, i] - moved[i]

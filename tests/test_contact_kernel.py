@@ -59,6 +59,30 @@ def test_skipping_distant_pairs_changes_nothing(model, iso1_result, rng):
     np.testing.assert_array_equal(cached.contact_nodes, fresh.contact_nodes)
 
 
+def test_a_new_surface_keeps_the_caches_and_changes_nothing(model, iso1_result):
+    """After ``set_inlay`` with a surface raised 20 um towards the femur (the caches kept: each node's move is
+    added to its pairs' motion), the evaluation equals a fresh model's bit for bit, and the raised surface
+    touches at more nodes (pairs that were 1 to 20 um clear now touch: skipping them would lose them)."""
+    sol = iso1_result.solution
+    base = model.inlay
+    before = model.evaluate(sol.poses, sol.poses_prev)  # fills the caches on the original surface
+    try:
+        model.set_inlay(base.displaced(np.full(base.node_count, -0.02)))
+        cached = model.evaluate(sol.poses, sol.poses_prev)
+        model.reset()
+        fresh = model.evaluate(sol.poses, sol.poses_prev)
+    finally:
+        model.set_inlay(base)
+        model.reset()
+    np.testing.assert_array_equal(cached.Q, fresh.Q)
+    np.testing.assert_array_equal(cached.D, fresh.D)
+    np.testing.assert_array_equal(cached.contact_nodes, fresh.contact_nodes)
+    assert (
+        np.all(cached.contact_nodes >= before.contact_nodes)
+        and cached.contact_nodes.sum() > before.contact_nodes.sum()
+    )
+
+
 @pytest.mark.parametrize("k", [26, 90, 150])
 def test_tangent_matches_central_differences(model, iso1_result, k):
     """dQ/dq and dQ/dq_prev from the kernel equal central differences of Q (translations and IE, VV).

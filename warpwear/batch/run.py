@@ -190,8 +190,7 @@ class BatchWearSimulation:
             run = self.runs[r]
             sim = run.sim
             run.surface = sim.surface(run.state)
-            run.view.set_inlay(run.surface)
-            run.view.reset()  # each step depends only on (surface, start poses), as in WearSimulation.step
+            run.view.set_inlay(run.surface)  # the caches stay, as in WearSimulation.step
             bc = sim.bc
             run.view.set_time_step(1.0 / (bc.frequency_Hz * bc.increments))
             initial = run.initial = sim._predict(run.state)

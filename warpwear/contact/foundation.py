@@ -123,9 +123,8 @@ class ElasticFoundation:
 
     def set_inlay(self, inlay: InlaySurface, *, run: int = 0) -> None:
         """Use a new (e.g. worn, or moved) articulating surface with the same nodes for ``run``. The caches
-        stay valid: the largest displacement of a node is added to the run's odometers (a node that moved
-        by d can have come d closer to the femur), so that the clearances measured on the old surface keep
-        skipping only the pairs that cannot touch."""
+        stay valid: each node's displacement is added to its pairs' motion since their clearances were
+        measured (``node_moved``), so that these keep skipping only the pairs that cannot touch."""
         N = self._node_arrays["points"].shape[1]
         if inlay.node_count != N:
             if self.runs > 1:
@@ -137,13 +136,14 @@ class ElasticFoundation:
             arr[run].assign(np.ascontiguousarray(getattr(inlay, name), dtype=np.float64))
         self._reach_host[run] = float(np.linalg.norm(inlay.points, axis=1).max())
         self._reach.assign(self._reach_host)
-        if self._K > 0:
-            moved = float(np.linalg.norm(inlay.points - old.points, axis=1).max()) if old is not None else np.inf
-            odo = self._odometer[run]
-            if np.isfinite(moved):
-                odo.assign(odo.numpy() + moved)
-            else:
-                self._clearance[run].fill_(-1.0e30)
+        if self._K > 0:  # a node that moved by d can have come d closer to the femur: add d to its pairs' motion
+            import warp as wp
+
+            from ..kernels.contact_newton import node_moved
+
+            moved = np.full(N, np.inf) if old is None else np.linalg.norm(inlay.points - old.points, axis=1)
+            moved, d = wp.array(moved, dtype=wp.float64, device=self.device), self.device
+            wp.launch(node_moved, (self._K, N), inputs=[moved, run], outputs=[self._odometer_at], device=d)
 
     def set_time_step(self, time_step_s: float, *, run: int | None = None) -> None:
         """Duration of one increment [s] (sets the friction regularisation slip) of ``run`` (default: all)."""

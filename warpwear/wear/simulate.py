@@ -100,8 +100,10 @@ class WearSimulation:
         """Run one wear step; returns the new state, the contact cycle and its wear."""
         t0 = time.perf_counter()
         surface = self.surface(state)
+        # the caches stay: set_inlay adds the surface's largest move to the odometers, so the clearances of
+        # the last step skip only pairs that cannot touch (a pair's forces do not depend on them; a fresh
+        # model, as in a resumed run, evaluates every pair once and finds the same)
         self.model.set_inlay(surface)
-        self.model.reset()  # each step depends only on (surface, start poses): a resumed run repeats it exactly
         initial = self._predict(state)
         return self.advance(state, surface, self._solve(initial), t0, initial)
 
