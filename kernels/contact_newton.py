@@ -213,8 +213,6 @@ def foot_points(
     grid_face: wp.array3d(dtype=wp.int32),
     grid_distance: wp.array3d(dtype=wp.float32),
     batch: wp.array2d(dtype=wp.float64),
-    clearance: wp.array3d(dtype=wp.float32),
-    odometer_at: wp.array3d(dtype=wp.float64),
     odometer: wp.array2d(dtype=wp.float64),
     node_areas: wp.array2d(dtype=wp.float64),
     evaluate: wp.array(dtype=wp.int32),
@@ -223,6 +221,8 @@ def foot_points(
     fraction_reach: int,
     # outputs
     face_cache: wp.array3d(dtype=wp.int32),
+    clearance: wp.array3d(dtype=wp.float32),
+    odometer_at: wp.array3d(dtype=wp.float64),
     bary_out: wp.array3d(dtype=wp.vec3d),
     contact_face: wp.array3d(dtype=wp.int32),
 ):
@@ -233,7 +233,9 @@ def foot_points(
     ``bary``: the converged normal projection (the field kernels hold the faces and correct it by one
     Newton step: exact first derivatives). With ``fraction_reach`` 1, a pair provably farther from the
     femur than contact reaches (its clearance less the motion since exceeds half the side of its nodal
-    cell: no contact fraction, no pressure) gets FAR_FIELD and its gap bound in ``bary[0]`` instead.
+    cell: no contact fraction, no pressure) gets FAR_FIELD and its gap bound in ``bary[0]`` instead. A
+    projected pair's clearance and odometer reading are cached as :func:`contact_newton` caches them, so
+    that the next evaluations skip it where it cannot touch.
     """
     row, i = wp.tid()
     if evaluate[row] == 0:
@@ -256,17 +258,18 @@ def foot_points(
     y = wp.transpose(rot[row]) * (nodes[run, i] - trans[row])
     seed = grid_seed(y, grid_origin, grid_cell, grid_face, grid_distance, search_radius)
     foot = pair_foot(mesh_id, y, seed, face_cache[run, k, i], search_radius, fverts, fnormals, ffaces, fadj)
-    if foot.found == -1:
-        face_cache[run, k, i] = -1
-        bary_out[run, k, i] = wp.vec3d()
-        contact_face[run, k, i] = -1
-        return
+    # the pair's clearance, measured as the Newton kernel measures it, refreshes the caches of both
+    odometer_at[run, k, i] = odometer[run, k]
     f = foot.face
-    face_cache[run, k, i] = f
-    if foot.found == 1:
+    if keep_foot(foot, y, search_radius, fverts, ffaces, face_cache, clearance, run, k, i) == 1:
+        sp = surface_point(y, foot.bary, foot.s, face_corners(f, fverts, ffaces), face_normals(f, fnormals), 0)
+        clearance[run, k, i] = wp.float32(sp.phi)
         # the converged normal projection, unclamped (within the walk tolerance of the face)
         bary_out[run, k, i] = foot.bary
         contact_face[run, k, i] = f
+    elif foot.found == -1:
+        bary_out[run, k, i] = wp.vec3d()
+        contact_face[run, k, i] = -1
     else:
         # an edge or a vertex is closest: outside a convex femur, no contact; encoded as -(f + 2) so that
         # the field kernel still measures the (positive) clearance for the contact-area fraction

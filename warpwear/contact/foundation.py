@@ -378,15 +378,13 @@ class ElasticFoundation:
                 self._grid_face,
                 self._grid_dist,
                 buf["batch"],
-                self._clearance,
-                self._odometer_at,
                 self._odometer,
                 self._node_arrays["areas"],
                 evaluate,
                 float(self.params.search_radius_mm),
                 int(fraction_reach),
             ],
-            outputs=[self._cache, out["bary"], out["contact_face"]],
+            outputs=[self._cache, self._clearance, self._odometer_at, out["bary"], out["contact_face"]],
             device=d,
         )
 
