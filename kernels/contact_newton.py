@@ -280,16 +280,20 @@ def foot_points(
 @wp.kernel
 def advance_odometer(
     batch: wp.array2d(dtype=wp.float64),
-    reach: wp.array(dtype=wp.float64),
+    reach: wp.array2d(dtype=wp.float64),
     evaluate: wp.array(dtype=wp.int32),
     # outputs
     last_pose: wp.array2d(dtype=vec6d),
     odometer: wp.array2d(dtype=wp.float64),
 ):
     """Add to the odometer of each row's (run, increment) a bound of how far any femoral point over the
-    inlay moved since its last evaluation [mm]: ``|dt| + (reach + |t|) sum |d angles|`` (``reach``: the
-    largest distance of an inlay node from the origin of run, mm); the first evaluation adds nothing.
-    Rows whose ``evaluate`` flag is 0 are skipped."""
+    inlay moved since its last evaluation [mm]. With ``R = Rz(psi) Rx(phi) Ry(theta)`` and a node at x,
+    the femur-frame point ``R^T (x - t)`` moves by at most ``|dt|`` with the translation, ``|d psi|`` times
+    the horizontal distance of x - t from the axis (at most ``reach[run, 1] + |t_xy|``) with the IE turn,
+    and ``(|d phi| + |d theta|)`` times ``|x - t|`` (at most ``reach[run, 0] + |t|``) with the others (t
+    of the new pose; ``reach``: the largest distance of an inlay node of the run from the origin and from
+    its vertical axis, mm); the first evaluation adds nothing. Rows whose ``evaluate`` flag is 0 are
+    skipped."""
     row = wp.tid()
     if evaluate[row] == 0:
         return
@@ -300,8 +304,10 @@ def advance_odometer(
     t = wp.vec3d(q[0], q[1], q[2])
     if last[0] == last[0]:  # not NaN: evaluated before
         dt = wp.vec3d(q[0] - last[0], q[1] - last[1], q[2] - last[2])
-        turn = wp.abs(q[3] - last[3]) + wp.abs(q[4] - last[4]) + wp.abs(q[5] - last[5])
-        odometer[run, k] = odometer[run, k] + wp.length(dt) + (reach[run] + wp.length(t)) * turn
+        lever_xy = reach[run, 1] + wp.sqrt(q[0] * q[0] + q[1] * q[1])
+        lever = reach[run, 0] + wp.length(t)
+        turn = lever_xy * wp.abs(q[3] - last[3]) + lever * (wp.abs(q[4] - last[4]) + wp.abs(q[5] - last[5]))
+        odometer[run, k] = odometer[run, k] + wp.length(dt) + turn
     last_pose[run, k] = q
 
 

@@ -83,6 +83,44 @@ def test_a_new_surface_keeps_the_caches_and_changes_nothing(model, iso1_result):
     )
 
 
+def test_the_odometer_bounds_how_far_every_node_moved_in_the_femur_frame(model, rng):
+    """For random pose changes (one angle at a time, in turn IE, VV and flexion, up to 3 deg, and
+    translations up to 0.2 mm), the odometer's advance bounds the largest move of a node's femur-frame
+    point R^T (x - t), and on IE turns within 1.5x of it (its lever is the distance from the vertical axis;
+    |x| + |t| would be about 1.8x)."""
+    from warpwear.frame import rotation
+
+    K = 90
+    a = np.zeros((K, 6))
+    a[:, 2] = 40.0
+    a[:, 3:] = rng.uniform(-0.2, 0.2, (K, 3))
+    b = a.copy()
+    b[:, :3] += rng.uniform(-0.2, 0.2, (K, 3))
+    axis = np.arange(K) % 3
+    b[np.arange(K), 3 + axis] += rng.uniform(-np.radians(3.0), np.radians(3.0), K)
+    x = model.inlay.points
+    model.reset()
+    try:
+        model.evaluate(a, a, jacobian=False)
+        start = model._odometer.numpy()[0, :K].copy()
+        model.evaluate(b, a, jacobian=False)
+        bound = model._odometer.numpy()[0, :K] - start
+    finally:
+        model.reset()
+    moved = np.array(
+        [
+            np.linalg.norm((x - b[k, :3]) @ rotation(b[k]) - (x - a[k, :3]) @ rotation(a[k]), axis=1).max()
+            for k in range(K)
+        ]
+    )  # rows of (x - t) R: R^T (x - t)
+    assert np.all(moved <= bound * (1 + 1e-12))
+    print(
+        "bound / largest move, per turned axis:",
+        [np.median(bound[axis == j] / moved[axis == j]) for j in range(3)],
+    )
+    assert np.median(bound[axis == 0] / moved[axis == 0]) < 1.5
+
+
 @pytest.mark.parametrize("k", [26, 90, 150])
 def test_tangent_matches_central_differences(model, iso1_result, k):
     """dQ/dq and dQ/dq_prev from the kernel equal central differences of Q (translations and IE, VV).

@@ -64,8 +64,8 @@ class ElasticFoundation:
         self._K = -1
         self._inlays: list = [None] * self.runs
         self._allocate_nodes(inlay.node_count)
-        self._reach = wp.zeros(self.runs, dtype=wp.float64, device=d)
-        self._reach_host = np.zeros(self.runs)
+        self._reach = wp.zeros((self.runs, 2), dtype=wp.float64, device=d)  # from the origin and the z axis
+        self._reach_host = np.zeros((self.runs, 2))
         for r in range(self.runs):
             self.set_inlay(inlay, run=r)
             self._upload_params(r)
@@ -134,7 +134,7 @@ class ElasticFoundation:
         self._inlays[run] = inlay
         for name, arr in self._node_arrays.items():
             arr[run].assign(np.ascontiguousarray(getattr(inlay, name), dtype=np.float64))
-        self._reach_host[run] = float(np.linalg.norm(inlay.points, axis=1).max())
+        self._reach_host[run] = [np.linalg.norm(inlay.points[:, :n], axis=1).max() for n in (3, 2)]
         self._reach.assign(self._reach_host)
         if self._K > 0:  # a node that moved by d can have come d closer to the femur: add d to its pairs' motion
             import warp as wp

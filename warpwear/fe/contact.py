@@ -99,6 +99,9 @@ class FiniteElementInlay(ElasticFoundation):
         if moved > self.fe.recompute_depth_mm:
             self._build_elastic(inlay)
         self._active: dict[int, np.ndarray] = {}
+        # the contact solve's node set is the pairs the caches do not skip: a new surface starts afresh (as
+        # every wear step did before the elastic foundation kept its caches), so a step repeats exactly
+        self.reset()
 
     def _build_elastic(self, inlay: InlaySurface) -> None:
         mesh = extrude_columns(inlay.points, inlay.triangles, self._back, self._tray, self.fe)
