@@ -236,7 +236,9 @@ def test_same_verdict_and_values_in_one_process_and_in_another(cache, generator,
     np.testing.assert_allclose(list(other["best_fit"]["parameters"].values()), x, rtol=1e-6, atol=1e-9)
     for name in ("report.md", "kinematics.png", "gravimetry.png", "ranking.png", "maps.png"):
         assert (out / name).exists(), name
-    assert "held out" in (out / "report.md").read_text()
+    report = (out / "report.md").read_text()
+    assert "held out" in report and "as the scan chain reads it" in report
+    assert other["options"]["scan_read"] is True and other["options"]["significance"] == 1e-3
 
 
 def test_diagnose_cli_refuses_an_unknown_cause():

@@ -22,6 +22,7 @@ Units: mm, N, MPa, s, deg; wear rates in mm^3 per million cycles.
 
 from __future__ import annotations
 
+import dataclasses
 import threading
 import time
 from concurrent.futures import ThreadPoolExecutor
@@ -75,6 +76,8 @@ class Diagnosis:
     notes: list[str] = field(default_factory=list)
     named_causes: tuple[str, ...] = ()
     """Every named cause, the dominant first (two where the bundle has two effects)."""
+    options: DiagnoseOptions | None = None
+    """The options the diagnosis ran with (tolerances, decision rule, map read), recorded in its JSON."""
 
     def summary(self) -> dict:
         def chi(d):
@@ -103,6 +106,7 @@ class Diagnosis:
                 "nominal_chi2": chi(self.held_out_nominal_chi2),
                 "extended_chi2": chi(self.held_out_extended_chi2),
             },
+            "options": None if self.options is None else dataclasses.asdict(self.options),
             "seconds": self.seconds,
             "notes": self.notes,
         }
@@ -283,4 +287,5 @@ def _assemble(bundle, ctx: FitContext, dec: Decision, seconds: dict) -> Diagnosi
         seconds=seconds,
         notes=dec.notes,
         named_causes=dec.named,
+        options=ctx.opts,
     )

@@ -44,11 +44,13 @@ class DiagnoseOptions:
     """Tolerance of the model's deviation at a node [mm]."""
     map_rel_tolerance: float = 0.08
     """Relative tolerance of the deviation at a node (the scan processing reads deep nodes 3-7 % low)."""
-    scan_read: bool = False
-    """Compare the model's deviation with a scanned map as the scan chain reads it (its local plane fits,
-    :func:`~warpwear.diagnose.scans.height_read_operator`) instead of node by node. Off by default until
-    the identification study has been run with it (lead: on creep-magnitude bundles the node-by-node
-    comparison fits the creep scale 9-21 % low, since the plane fits read the deepest nodes 3-7 % low)."""
+    scan_read: bool = True
+    """Compare the model's deviation with a scanned map as the scan chain reads it (its local plane fits
+    through the after-scan's points, :class:`~warpwear.diagnose.scans.ReadOperator`) instead of node by
+    node. Node by node, the creep magnitude takes the plane fits' low read of the deepest nodes (3-7 %)
+    for physics: in the identification study it was fitted 9-29 % of its departure from 1 low (11 of 20
+    within 20 %), read as scanned within 20 % in 20 of 20 (README). A map given as ``deviation.csv`` is
+    compared node by node either way."""
     ap_tolerance_mm: float = 0.05
     ie_tolerance_deg: float = 0.1
     significance: float = 1e-3

@@ -163,10 +163,22 @@ def report_markdown(d) -> str:
         "Each cause is fitted with scipy's L-BFGS-B on JAX gradients of a one-cycle surrogate (the cause's "
         "change to a cycle added to the nominal run); the best is refitted around its exact re-run. Held out "
         f"of every fit: specimen {d.measurements.held_out_specimen} (gravimetry and scan) and measurement "
-        f"interval {d.measurements.held_out_interval} of the kinematics.",
+        f"interval {d.measurements.held_out_interval} of the kinematics. {_map_read_sentence(d)}",
         "",
     ]
     return "\n".join(L)
+
+
+def _map_read_sentence(d) -> str:
+    """How the model's deviation map was compared with the scanned ones."""
+    if not d.measurements.map_reads:
+        return "The deviation map is compared node by node (no scans: a given map)."
+    if d.options is not None and d.options.scan_read:
+        return (
+            "The model's deviation map is compared as the scan chain reads it: the plane fits through each "
+            "after-scan's points, applied to the model's map."
+        )
+    return "The model's deviation map is compared node by node with the scanned maps (--node-read)."
 
 
 def _kinematics_figure(plt, d):
