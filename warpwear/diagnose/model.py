@@ -43,7 +43,9 @@ class DiagnoseOptions:
     map_tolerance_mm: float = 0.005
     """Tolerance of the model's deviation at a node [mm]."""
     map_rel_tolerance: float = 0.08
-    """Relative tolerance of the deviation at a node (the scan processing reads deep nodes 3-7 % low)."""
+    """Relative tolerance of the deviation at a node. Set when the maps were compared node by node, for the
+    scan processing's low read of the deep nodes (3-7 %); kept with ``scan_read``, which models that read,
+    because the identification study ran with it (lead: it can probably come down)."""
     scan_read: bool = True
     """Compare the model's deviation with a scanned map as the scan chain reads it (its local plane fits
     through the after-scan's points, :class:`~warpwear.diagnose.scans.ReadOperator`) instead of node by
