@@ -18,6 +18,7 @@ def compare(pred: Prediction, meas: Measurements, model: TestModel, opts=None) -
     """How far a prediction is from every measurement, in the measurement's own terms (a map as the fits
     compare it: read by the scan chain with ``opts.scan_read``, :func:`~.residuals.model_map`)."""
     from .residuals import model_map
+
     out: dict = {"kinematics": {}, "gravimetry": {}, "deviation map": {}}
     for name, m, p, s, unit in (
         ("ap", meas.ap_mm, pred.ap_mm, meas.sigma_ap_mm, "mm"),
