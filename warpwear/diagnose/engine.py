@@ -22,6 +22,7 @@ Units: mm, N, MPa, s, deg; wear rates in mm^3 per million cycles.
 
 from __future__ import annotations
 
+import dataclasses
 import threading
 import time
 from concurrent.futures import ThreadPoolExecutor
@@ -30,7 +31,7 @@ from dataclasses import dataclass, field
 from .causes import CAUSES
 from .compare import compare
 from .decide import VERDICT_NAMED, VERDICT_NONE, VERDICT_UNEXPLAINED, Decision, decide
-from .fit import CauseFit, FitContext, evaluate_cause, interval_midpoints_Mc, quiet_callbacks
+from .fit import CauseFit, FitContext, evaluate_cause, interval_midpoints_Mc, map_in_contexts, quiet_callbacks
 from .model import DiagnoseOptions, Measurements, Prediction, TestModel
 from .residuals import p_values
 
@@ -75,6 +76,8 @@ class Diagnosis:
     notes: list[str] = field(default_factory=list)
     named_causes: tuple[str, ...] = ()
     """Every named cause, the dominant first (two where the bundle has two effects)."""
+    options: DiagnoseOptions | None = None
+    """The options the diagnosis ran with (tolerances, decision rule, map read), recorded in its JSON."""
 
     def summary(self) -> dict:
         def chi(d):
@@ -103,6 +106,7 @@ class Diagnosis:
                 "nominal_chi2": chi(self.held_out_nominal_chi2),
                 "extended_chi2": chi(self.held_out_extended_chi2),
             },
+            "options": None if self.options is None else dataclasses.asdict(self.options),
             "seconds": self.seconds,
             "notes": self.notes,
         }
@@ -178,7 +182,7 @@ def fit_causes(bundle, ctx: FitContext, causes: dict, progress=None) -> list[Cau
         ctx.model.nominal_poses(drive)
     lock = threading.Lock()
 
-    def run(c, context):
+    def run(context, c):
         fit = evaluate_cause(context, c)
         with lock:
             what = (
@@ -187,23 +191,7 @@ def fit_causes(bundle, ctx: FitContext, causes: dict, progress=None) -> list[Cau
             _say(progress, f"  {c.name:18s} {what} ({fit.seconds:.1f} s)")
         return fit
 
-    workers = max(1, min(ctx.opts.workers, len(todo)))
-    if workers == 1:
-        return fits + [run(c, ctx) for c in todo]
-    contexts = [ctx] + [ctx.with_model(ctx.model.clone()) for _ in range(workers - 1)]
-    free = list(contexts)
-
-    def job(c):
-        with lock:
-            context = free.pop()
-        try:
-            return run(c, context)
-        finally:
-            with lock:
-                free.append(context)
-
-    with ThreadPoolExecutor(workers) as pool:
-        return fits + list(pool.map(job, todo))
+    return fits + map_in_contexts(ctx, run, todo)
 
 
 def diagnose(
@@ -283,4 +271,5 @@ def _assemble(bundle, ctx: FitContext, dec: Decision, seconds: dict) -> Diagnosi
         seconds=seconds,
         notes=dec.notes,
         named_causes=dec.named,
+        options=ctx.opts,
     )
