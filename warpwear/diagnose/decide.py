@@ -33,7 +33,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .fit import CauseFit, FitContext, evaluate_cause, fit_cause, map_in_contexts, polish
+from .fit import CauseFit, FitContext, evaluate_cause, fit_cause, polish
 from .model import Prediction
 from .residuals import p_values, region_chi_square, significant
 
@@ -128,16 +128,6 @@ def _misfit_note(ctx: FitContext, fit: CauseFit, regions: dict, misfit: list[str
     )
 
 
-def _polish_together(ctx: FitContext, fits: list[CauseFit], notes: list[str]) -> list:
-    """:func:`~.fit.polish` of each of ``fits``, up to ``opts.workers`` at once (:func:`~.fit.map_in_contexts`),
-    their notes in the order of ``fits``."""
-    own: list[list[str]] = [[] for _ in fits]
-    out = map_in_contexts(ctx, lambda c, j: polish(c, fits[j], own[j]), list(range(len(fits))))
-    for lines in own:
-        notes.extend(lines)
-    return out
-
-
 def decide(ctx: FitContext, fits: list[CauseFit], notes: list[str]) -> Decision:
     """The verdict (see the module docstring) from the nominal comparison and the causes' fits."""
     opts = ctx.opts
@@ -162,7 +152,7 @@ def decide(ctx: FitContext, fits: list[CauseFit], notes: list[str]) -> Decision:
     # change of the contact) and judge on the exact re-runs: the lower exact BIC wins
     # the second only where it comes near the best: the surrogate misjudges a cause by far less than half
     contenders = [f for f in strong[:2] if f is strong[0] or f.delta_bic <= 0.5 * strong[0].delta_bic]
-    polished = _polish_together(ctx, contenders, notes)
+    polished = [polish(ctx, f, notes) for f in contenders]
     # a contender whose exact re-run fails (or loses its evidence there) makes way for the next strong one
     rest = [f for f in strong if all(f is not c for c in contenders)][: MAX_POLISHED - len(contenders)]
     for f in rest:

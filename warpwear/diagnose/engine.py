@@ -31,7 +31,7 @@ from dataclasses import dataclass, field
 from .causes import CAUSES
 from .compare import compare
 from .decide import VERDICT_NAMED, VERDICT_NONE, VERDICT_UNEXPLAINED, Decision, decide
-from .fit import CauseFit, FitContext, evaluate_cause, interval_midpoints_Mc, map_in_contexts, quiet_callbacks
+from .fit import CauseFit, FitContext, evaluate_cause, interval_midpoints_Mc, quiet_callbacks
 from .model import DiagnoseOptions, Measurements, Prediction, TestModel
 from .residuals import p_values
 
@@ -182,7 +182,7 @@ def fit_causes(bundle, ctx: FitContext, causes: dict, progress=None) -> list[Cau
         ctx.model.nominal_poses(drive)
     lock = threading.Lock()
 
-    def run(context, c):
+    def run(c, context):
         fit = evaluate_cause(context, c)
         with lock:
             what = (
@@ -191,7 +191,23 @@ def fit_causes(bundle, ctx: FitContext, causes: dict, progress=None) -> list[Cau
             _say(progress, f"  {c.name:18s} {what} ({fit.seconds:.1f} s)")
         return fit
 
-    return fits + map_in_contexts(ctx, run, todo)
+    workers = max(1, min(ctx.opts.workers, len(todo)))
+    if workers == 1:
+        return fits + [run(c, ctx) for c in todo]
+    contexts = [ctx] + [ctx.with_model(ctx.model.clone()) for _ in range(workers - 1)]
+    free = list(contexts)
+
+    def job(c):
+        with lock:
+            context = free.pop()
+        try:
+            return run(c, context)
+        finally:
+            with lock:
+                free.append(context)
+
+    with ThreadPoolExecutor(workers) as pool:
+        return fits + list(pool.map(job, todo))
 
 
 def diagnose(

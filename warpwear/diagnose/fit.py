@@ -21,9 +21,7 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import logging
-import threading
 import time
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
@@ -33,7 +31,6 @@ from .model import DiagnoseOptions, Measurements, Prediction, TestModel
 from .residuals import chi_square, residuals
 
 __all__ = [
-    "map_in_contexts",
     "FitContext",
     "CauseFit",
     "fit_cause",
@@ -384,30 +381,6 @@ def evaluate_cause(ctx: FitContext, cause: Cause) -> CauseFit:
     bic = chi2v + cause.degrees_of_freedom * np.log(ctx.n_fit)
     seconds = time.perf_counter() - ts
     return CauseFit(cause, x, std, chi2v, ctx.n_fit, bic, bic - ctx.bic, {}, evals, seconds, msg)
-
-
-def map_in_contexts(ctx: FitContext, fn, items: list) -> list:
-    """``[fn(context, item) for item in items]``, ``ctx.opts.workers`` at a time: each thread takes a context
-    of its own (``ctx`` itself and clones of its model, each with a solver and compiled objectives of its
-    own) and gives it back when done. Every evaluation starts from the same solver state, so the results do
-    not depend on which thread ran which item; they come back in the order of ``items``."""
-    workers = max(1, min(ctx.opts.workers, len(items)))
-    if workers == 1:
-        return [fn(ctx, item) for item in items]
-    free = [ctx] + [ctx.with_model(ctx.model.clone()) for _ in range(workers - 1)]
-    lock = threading.Lock()
-
-    def job(item):
-        with lock:
-            context = free.pop()
-        try:
-            return fn(context, item)
-        finally:
-            with lock:
-                free.append(context)
-
-    with ThreadPoolExecutor(workers) as pool:
-        return list(pool.map(job, items))
 
 
 def polish(ctx: FitContext, fit: CauseFit, notes: list) -> tuple[CauseFit, Prediction | None]:
