@@ -86,6 +86,7 @@ def main(argv: list[str] | None = None) -> dict:
         "wear_rate_mm3_per_Mc": s["wear_rate_mm3_per_Mc"],
         "warp_cycle_cold_s": warp_cycle_cold,
         "warp_cycle_per_wear_step_s": float(np.mean(steps)),
+        "wear_loop_s": float(np.sum(steps)),  # the wear steps alone (no setup, no last-cycle re-run)
         # the first two wear steps start cold (the pose predictor needs two steps), the others warm
         "warm_wear_step_s": float(np.median(steps[2:])) if len(steps) > 2 else float(steps[-1]),
         "first_wear_step_s": float(steps[0]),
@@ -104,7 +105,7 @@ def _report(out: dict, s: dict, total: float, n_np: int, numpy_cycle: float, cyc
     print(f"wear benchmark on {out['device']}: {out['nodes']} nodes, {out['increments']} increments per cycle")
     print(
         f"  {s['cycles']:.3g} cycles in {out['wear_steps']} wear steps ({out['cycles_solved']} cycles solved): "
-        f"{total:.2f} s, wear rate {s['wear_rate_mm3_per_Mc']:.3f} mm^3/Mc"
+        f"{total:.2f} s (the wear steps alone {out['wear_loop_s']:.2f} s), wear rate {s['wear_rate_mm3_per_Mc']:.3f} mm^3/Mc"
     )
     print(
         f"  warm wear step (contact cycle + wear + creep, median of steps 3..): {out['warm_wear_step_s'] * 1e3:.1f} ms; "
