@@ -46,13 +46,15 @@ class DiagnoseOptions:
     """Relative tolerance of the deviation at a node. Set when the maps were compared node by node, for the
     scan processing's low read of the deep nodes (3-7 %); kept with ``scan_read``, which models that read,
     because the identification study ran with it (lead: it can probably come down)."""
-    scan_read: bool = True
+    scan_read: bool = False
     """Compare the model's deviation with a scanned map as the scan chain reads it (its local plane fits
     through the after-scan's points, :class:`~warpwear.diagnose.scans.ReadOperator`) instead of node by
     node. Node by node, the creep magnitude takes the plane fits' low read of the deepest nodes (3-7 %)
     for physics: in the identification study it was fitted 9-29 % of its departure from 1 low (11 of 20
-    within 20 %), read as scanned within 20 % in 20 of 20 (README). A map given as ``deviation.csv`` is
-    compared node by node either way."""
+    within 20 %), read as scanned within 20 % in 20 of 20 (README). Off by default: on a sparser scan
+    (15,000 points, ``tests/test_diagnose.py`` at WARPWEAR_TEST_SEED=91731) it fitted a malposition's ML
+    offset 0.52 mm against the true 0.76 (node by node 0.73) and left the verdict "not explained" (lead:
+    the read of a sparse scan). A map given as ``deviation.csv`` is compared node by node either way."""
     ap_tolerance_mm: float = 0.05
     ie_tolerance_deg: float = 0.1
     significance: float = 1e-3
