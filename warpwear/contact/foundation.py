@@ -141,8 +141,9 @@ class ElasticFoundation:
 
             from ..kernels.contact_newton import node_moved
 
+            d = self.device
             moved = np.full(N, np.inf) if old is None else np.linalg.norm(inlay.points - old.points, axis=1)
-            moved, d = wp.array(moved, dtype=wp.float64, device=self.device), self.device
+            moved = wp.array(moved, dtype=wp.float64, device=d)
             wp.launch(node_moved, (self._K, N), inputs=[moved, run], outputs=[self._odometer_at], device=d)
 
     def set_time_step(self, time_step_s: float, *, run: int | None = None) -> None:

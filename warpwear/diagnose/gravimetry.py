@@ -16,10 +16,10 @@ pair when all specimens are weighed at the same times) with its two-sided 95 % c
 two parts (GUM): the specimens' slopes' standard deviation over sqrt(n_w) (n_w - 1 degrees of freedom),
 and the balance uncertainty of the soak-control mean, which every wear specimen shares and their scatter
 therefore cannot show (known: infinite degrees of freedom). They combine in quadrature, with Student's t at
-the Welch-Satterthwaite degrees of freedom. The slopes' scatter alone covers the truth in 88 % of simulated
-three-specimen tests, the combined interval in 94 % (``tests/test_gravimetry.py``). Not included (lead): the
-soak controls' own differences in uptake, which two controls measure too poorly to use. The interval of the pooled regression (:attr:`GravimetryResult.pooled_fit`)
-treats the cumulative weighings of a specimen as independent points and its station-to-station scatter
+the Welch-Satterthwaite degrees of freedom. The slopes' scatter alone covers the truth in 88 % of
+simulated three-specimen tests, the combined interval in 94 % (``tests/test_gravimetry.py``). Not included
+(lead): the soak controls' own differences in uptake, which two controls measure too poorly to use. The
+interval of the pooled regression (:attr:`GravimetryResult.pooled_fit`) treats the cumulative weighings of a specimen as independent points and its station-to-station scatter
 as noise about one line: it is anti-conservative (it covers the true rate far less often than 95 % when
 the stations differ) and is kept for reference only. With one wear specimen, that specimen's own
 regression interval is the best there is (its stations' scatter is then not measured).
@@ -300,7 +300,9 @@ def _soak_slope_std(cycles: np.ndarray, fits: dict[str, WearRateFit], sigma: flo
     a = np.zeros_like(x)
     for f in fits.values():
         lo, hi = f.window_cycles
-        used = (cycles >= lo) & (cycles <= hi) & ~np.isin(cycles, np.asarray(f.outliers_cycles, dtype=np.float64))
+        out = np.asarray(f.outliers_cycles, dtype=np.float64)  # recorded as (cycles / 1e6) * 1e6: match, not equal
+        flagged = np.isclose(cycles[:, None], out[None, :], rtol=1e-12, atol=0.0).any(axis=1)
+        used = (cycles >= lo) & (cycles <= hi) & ~flagged
         xu = x[used]
         a[used] += (xu - xu.mean()) / np.sum((xu - xu.mean()) ** 2) / len(fits)
     ref = int(np.argmin(cycles))  # the reference weighing every difference is taken from

@@ -178,7 +178,10 @@ def _map_read_sentence(d) -> str:
             "The model's deviation map is compared as the scan chain reads it: the plane fits through each "
             "after-scan's points, applied to the model's map."
         )
-    return "The model's deviation map is compared node by node with the scanned maps (--scan-read: as read)."
+    return (
+        "The model's deviation map is compared node by node with the scanned maps (``--scan-read`` compares it "
+        "as the scan chain reads them)."
+    )
 
 
 def _kinematics_figure(plt, d):
