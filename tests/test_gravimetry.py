@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -318,6 +320,58 @@ def test_an_outlier_weighing_is_flagged_and_left_out(rng):
         for _ in range(100)
     )
     assert flagged == 0
+
+
+def test_an_outlier_in_a_curved_wear_history_is_flagged():
+    """The recorded case (tests/data/gravimetry_curved_outlier.csv): six weighings in the window, a wear
+    history that is not straight, W2 weighed 4 mg light at 3 Mc. A line in cycles through W2's own
+    weighings, with the MAD of its residuals as the scale, left it 4.9 'robust' standard deviations off
+    and kept it; judged against the other specimens' mean it is flagged, and nothing else is."""
+    path = Path(__file__).parent / "data" / "gravimetry_curved_outlier.csv"
+    lines = [ln for ln in path.read_text().splitlines() if not ln.startswith("#")]
+    names = lines[0].split(",")
+    cols = dict(zip(names, np.loadtxt(lines[1:], delimiter=",", unpack=True), strict=True))
+    c = cols.pop("cycles")
+    res = process_gravimetry(
+        GravimetryTable(cycles=c, masses_mg=cols, wear_specimens=WEAR, soak_controls=SOAK), DENSITY, balance_mg=0.1
+    )
+    assert res.outliers == {"W2": (3e6,)}
+    others = (c >= 0.5e6) & (c != 3e6)
+    plain = fit_wear_rate(c[others], res.volumes_mm3["W2"][others])
+    assert res.specimen_fits["W2"].wear_rate_mm3_per_Mc == pytest.approx(plain.wear_rate_mm3_per_Mc, abs=1e-12)
+
+
+def _bench_masses(rng, outlier_mg):
+    """Weighings [mg] of a bench-like test at 0, 0.5, 1, 2, ..., 5 Mc: a curved wear history (bedding-in
+    and a rising rate), 3 % station-to-station scatter, each soak control taking up its own share of a
+    saturating uptake, heavy-tailed balance noise (Student's t, 5 degrees of freedom, 0.1 mg standard
+    deviation); ``outlier_mg`` added to W2's weighing at 3 Mc."""
+    t = np.array([0.0, 0.5e6, 1e6, 2e6, 3e6, 4e6, 5e6])
+    s = t / 1e6
+    vol = 6.0 * s + 0.3 * s**2 + 1.5 * (1.0 - np.exp(-s / 0.4))  # [mm^3]
+    uptake = 3.0 * (1.0 - np.exp(-s / 1.5))  # [mg]
+
+    def noise():
+        return 0.1 * rng.standard_t(5, t.size) / np.sqrt(5.0 / 3.0)
+
+    m = {w: 15000.0 + uptake - DENSITY * vol * (1 + rng.normal(0, 0.03)) + noise() for w in WEAR}
+    m.update({c: 15000.0 + uptake * (1 + rng.normal(0, 0.05)) + noise() for c in SOAK})
+    m["W2"][4] += outlier_mg
+    return GravimetryTable(cycles=t, masses_mg=m, wear_specimens=WEAR, soak_controls=SOAK)
+
+
+def test_outliers_among_curved_heavy_tailed_weighings(rng):
+    """300 simulated bench tests (see :func:`_bench_masses`): a 4 mg light weighing is flagged in all but at
+    most 1 %, and other weighings (heavy-tailed noise makes an occasional one that is really bad) in at most
+    2 %; without the outlier, at most 2 % of the tests flag a weighing (0.1 % expected)."""
+    n = 300
+    hit = other = null = 0
+    for _ in range(n):
+        out = process_gravimetry(_bench_masses(rng, -4.0), DENSITY, balance_mg=0.1).outliers
+        hit += 3e6 in out.get("W2", ())
+        other += sum(len(v) for v in out.values()) - (3e6 in out.get("W2", ()))
+        null += bool(process_gravimetry(_bench_masses(rng, 0.0), DENSITY, balance_mg=0.1).outliers)
+    assert hit >= 0.99 * n and other <= 0.02 * n and null <= 0.02 * n, (hit, other, null)
 
 
 def test_custom_window_and_edge_cases():

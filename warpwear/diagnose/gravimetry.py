@@ -9,8 +9,9 @@ Fluid-uptake correction with the loaded soak controls: for wear specimen ``w`` a
     V_w(t)    = loss_w(t) / density                                     [mm^3]
 
 The wear rate is the slope of the least-squares line of volume on cycles over 0.5 to 5 million cycles
-(inclusive), per specimen (robustly: a weighing whose residual exceeds :data:`OUTLIER_THRESHOLD` robust
-standard deviations is flagged and left out, see :func:`fit_wear_rate`). The test's wear rate is the
+(inclusive), per specimen (robustly: a weighing whose residual exceeds :data:`OUTLIER_THRESHOLD`
+standard deviations of its prediction from the others is flagged and left out, see :func:`fit_wear_rate`
+and :func:`_specimen_outliers`). The test's wear rate is the
 mean of the specimens' slopes (equal to the slope of the pooled regression of every (cycles, volume)
 pair when all specimens are weighed at the same times) with its two-sided 95 % confidence interval from
 two parts (GUM): the specimens' slopes' standard deviation over sqrt(n_w) (n_w - 1 degrees of freedom),
@@ -64,9 +65,11 @@ __all__ = [
 
 #: End of the wear-rate regression window [cycles] (the paper: 0.5 to 5 million cycles).
 REGRESSION_END_CYCLES = 5.0e6
-#: A weighing is an outlier when its residual from the specimen's line exceeds this many robust standard
-#: deviations (1.4826 MAD of the residuals, never below the balance's own standard deviation); lead:
-#: under Gaussian noise a residual this large has a probability below 1e-5.
+#: A weighing is an outlier when its residual from the line through the specimen's other weighings (on the
+#: other specimens' mean volume, or on the cycles for one or two specimens) exceeds this many standard
+#: deviations of that prediction (the others' residual scatter, never below the balance's standard
+#: deviation of a volume; see :func:`_deleted_ratios`); lead: under Gaussian balance noise a residual this
+#: large has a probability below 1e-6.
 OUTLIER_THRESHOLD = 5.0
 
 
@@ -99,19 +102,70 @@ def _line(x: np.ndarray, y: np.ndarray) -> tuple[float, float]:
     return slope, float(ym - slope * xm)
 
 
+def _deleted_ratios(x: np.ndarray, y: np.ndarray, floor_mm3: float) -> tuple[np.ndarray, np.ndarray]:
+    """Each point's residual from the least-squares line of ``y`` on ``x`` through the other points, in
+    standard deviations of that prediction: the others' residual standard deviation (n - 3 degrees of
+    freedom; it holds a smooth departure from a line as well as the noise), never below ``floor_mm3``,
+    times sqrt(1 + h) for the point's leverage h. Judged against the others, an outlier can neither pull
+    the line towards itself nor widen the scale it is judged by."""
+    ratio, size = np.zeros(len(x)), np.zeros(len(x))
+    for i in range(len(x)):
+        xo, yo = np.delete(x, i), np.delete(y, i)
+        slope, icpt = _line(xo, yo)
+        r = yo - icpt - slope * xo
+        s = max(math.sqrt(float(r @ r) / (len(xo) - 2)), floor_mm3, 1e-9 * (1.0 + float(np.abs(y).max())))
+        h = 1.0 / len(xo) + (x[i] - xo.mean()) ** 2 / float(np.sum((xo - xo.mean()) ** 2))
+        size[i] = abs(y[i] - icpt - slope * x[i]) / math.sqrt(1.0 + h)
+        ratio[i] = size[i] / s
+    return ratio, size
+
+
 def _outliers(x: np.ndarray, y: np.ndarray, floor_mm3: float) -> np.ndarray:
-    """Points of a line fit that are outliers (see :data:`OUTLIER_THRESHOLD`), one at a time, the largest
-    first, while at least four points remain (three are needed for the line and its interval)."""
+    """Points of the line of ``y`` on ``x`` whose deleted residual (:func:`_deleted_ratios`) exceeds
+    :data:`OUTLIER_THRESHOLD`, one at a time, the largest first, while at least four points remain (three
+    are needed for the line and its interval)."""
     out = np.zeros(len(x), dtype=bool)
     while (~out).sum() > 4:
-        slope, icpt = _line(x[~out], y[~out])
-        r = y - icpt - slope * x
-        scale = max(1.4826 * float(np.median(np.abs(r[~out] - np.median(r[~out])))), floor_mm3, 1e-12)
-        worst = int(np.argmax(np.where(out, 0.0, np.abs(r))))
-        if abs(r[worst]) <= OUTLIER_THRESHOLD * scale:
+        idx = np.flatnonzero(~out)
+        ratio, _ = _deleted_ratios(x[idx], y[idx], floor_mm3)
+        if ratio.max() <= OUTLIER_THRESHOLD:
             break
-        out[worst] = True
+        out[idx[int(np.argmax(ratio))]] = True
     return out
+
+
+def _specimen_outliers(stack: np.ndarray, floor_mm3: float) -> np.ndarray:
+    """Outlying weighings of three or more wear specimens weighed at the same times, shape (n_w, m) like
+    ``stack`` (their volumes in the window) [mm^3].
+
+    A specimen's volumes are regressed on the mean of the other specimens' (a line: the station's own
+    scale and offset), not on the cycles: a test's wear history need not be straight (bedding-in, the
+    soak controls' saturating uptake, kinematics that drift as the inlay wears), but its shape is shared
+    by every specimen of the test, and against a line in cycles a curved history hid a 4 mg outlier among
+    six weighings. One weighing at a time is flagged, the largest ratio over all specimens first (a bad
+    weighing of one specimen shows at half its size in the others' references); in those references a
+    flagged weighing is replaced by its specimen's line through the rest (dropping it would change the
+    references' mix of stations at that time alone), and every specimen keeps at least four."""
+    out = np.zeros(stack.shape, dtype=bool)
+    filled = np.array(stack, dtype=np.float64)
+    while True:
+        largest, where = 0.0, None
+        for w in range(len(stack)):
+            ref = np.delete(filled, w, axis=0).mean(axis=0)
+            idx = np.flatnonzero(~out[w])
+            if idx.size <= 4 or np.ptp(ref[idx]) == 0:
+                continue
+            ratio, size = _deleted_ratios(ref[idx], stack[w, idx], floor_mm3)
+            k = int(np.argmax(size))
+            if size[k] > largest:
+                largest, where = float(size[k]), (w, int(idx[k]), ref, float(ratio[k]))
+        if where is None or where[3] <= OUTLIER_THRESHOLD:
+            return out
+        w, i, ref, _ = where
+        out[w, i] = True
+        keep = ~out[w]
+        slope, icpt = _line(ref[keep], stack[w, keep])
+        filled[w, i] = icpt + slope * ref[i]
 
 
 def fit_wear_rate(
@@ -121,13 +175,16 @@ def fit_wear_rate(
     start_cycles: float = REGRESSION_START_CYCLES,
     end_cycles: float = REGRESSION_END_CYCLES,
     robust_floor_mm3: float | None = None,
+    outliers: np.ndarray | None = None,
 ) -> WearRateFit:
     """Fit volume [mm^3] against cycles over ``start_cycles <= cycles <= end_cycles``.
 
     ``cycles`` and ``volume_mm3`` are paired arrays of any (equal) shape; several specimens are pooled by
     passing their pairs together (e.g. shape (n_specimens, M)). Needs at least 3 pairs in the window.
     With ``robust_floor_mm3`` (the balance's standard deviation of one volume [mm^3]) outlying weighings
-    are flagged and left out (:data:`OUTLIER_THRESHOLD`, at least four points kept).
+    are flagged and left out (:data:`OUTLIER_THRESHOLD`, at least four points kept); ``outliers`` (a
+    mask paired with ``cycles``) gives them instead (:func:`process_gravimetry` judges three or more
+    specimens together).
     """
     c = np.asarray(cycles, dtype=np.float64)
     v = np.asarray(volume_mm3, dtype=np.float64)
@@ -145,8 +202,11 @@ def fit_wear_rate(
             f"or more times, got {n}; measure more often or widen the window"
         )
     flagged: tuple[float, ...] = ()
-    if robust_floor_mm3 is not None:
-        out = _outliers(x, y, robust_floor_mm3)
+    if outliers is not None or robust_floor_mm3 is not None:
+        if outliers is not None:
+            out = np.broadcast_to(np.asarray(outliers, dtype=bool), np.shape(cycles)).ravel()[keep]
+        else:
+            out = _outliers(x, y, robust_floor_mm3)
         flagged = tuple(float(v) for v in x[out] * 1e6)
         x, y = x[~out], y[~out]
     # the line itself is the one regression of the wear runs (:func:`warpwear.wear.rate.fit_wear_rate`)
@@ -260,7 +320,16 @@ def process_gravimetry(
     combined = np.hypot(mean_bal, scatter)
     kw = dict(start_cycles=regression_start_cycles, end_cycles=regression_end_cycles)
     floor = float(np.max(vol_bal))
-    fits = {w: fit_wear_rate(cycles, volumes[w], robust_floor_mm3=floor, **kw) for w in table.wear_specimens}
+    window = (cycles >= regression_start_cycles) & (cycles <= regression_end_cycles)
+    bad = np.zeros(stack.shape, dtype=bool)
+    if n_w >= 3 and window.sum() > 4 and np.all(np.isfinite(stack[:, window])):
+        bad[:, window] = _specimen_outliers(stack[:, window], floor)
+    fits = {
+        w: fit_wear_rate(
+            cycles, volumes[w], **kw, **({"outliers": bad[k]} if n_w >= 3 else {"robust_floor_mm3": floor})
+        )
+        for k, w in enumerate(table.wear_specimens)
+    }
     pooled = fit_wear_rate(np.broadcast_to(cycles, stack.shape), stack, **kw)
     rate, ci = _specimen_mean_rate(fits, _soak_slope_std(cycles, fits, sigma, n_s, rho))
     return GravimetryResult(
