@@ -32,6 +32,7 @@ from .cycle_residual import (
     S_BAD,
     S_BEYOND,
     S_CONVERGED,
+    S_DECOUPLED,
     S_FAR,
     S_REFUSE,
     SF_CAP,
@@ -393,6 +394,22 @@ def count_bad(
     if bad_count[r] > 0 and state[r, S_ACTIVE] == 1:
         state[r, S_BAD] = 1
     bad_count[r] = 0
+
+
+@wp.kernel
+def refused_coupled(
+    state: wp.array2d(dtype=wp.int32),
+    ok: wp.array2d(dtype=wp.int32),
+    lam: wp.array2d(dtype=wp.float64),
+):
+    """After the backtracking: a run whose coupled step was refused at every length (a row not yet within
+    its tolerances kept its pose: step length 0) takes block steps for the rest of its solve
+    (``S_DECOUPLED``; newton.host_cyclic_newton)."""
+    r, k = wp.tid()
+    if state[r, S_ACTIVE] == 0 or state[r, S_FAR] == 1:
+        return
+    if ok[r, k] == 0 and lam[r, k] == wp.float64(0.0):
+        state[r, S_DECOUPLED] = 1
 
 
 @wp.kernel

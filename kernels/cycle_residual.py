@@ -62,7 +62,8 @@ S_BAD = wp.constant(6)
 S_EVAL = wp.constant(7)
 S_BEYOND = wp.constant(8)
 S_REFUSE = wp.constant(9)
-S_WIDTH = 10
+S_DECOUPLED = wp.constant(10)  # a coupled step was refused at every length: block steps for the rest of the solve
+S_WIDTH = 11
 # per-run state (real)
 SF_WORST = wp.constant(0)
 SF_LOWEST = wp.constant(1)
@@ -344,8 +345,9 @@ def status(
     state_f: wp.array2d(dtype=wp.float64),
 ):
     """Per row: are the free residuals within the tolerances; per run: the worst residual over its
-    tolerance, the count of rows not yet within them and whether any residual is too large for the
-    coupled step (atomics into the run's state, reset by ``run_reset``)."""
+    tolerance, the count of rows not yet within them and whether the run takes block steps (a residual
+    too large for the coupled step, or ``S_DECOUPLED``; atomics into the run's state, reset by
+    ``run_reset``)."""
     r, k = wp.tid()
     if state[r, S_ACTIVE] == 0:
         return
@@ -369,7 +371,7 @@ def status(
     wp.atomic_max(state_f, r, SF_WORST, worst)
     if worst > wp.float64(1.0):
         wp.atomic_add(state, r, S_NOTOK, 1)
-    if far == 1:
+    if far == 1 or state[r, S_DECOUPLED] == 1:
         wp.atomic_max(state, r, S_FAR, 1)
 
 

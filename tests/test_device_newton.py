@@ -139,3 +139,47 @@ def test_runs_solved_together_equal_each_solved_alone(coarse):
         np.testing.assert_allclose(joint[r].poses, one.poses, rtol=0, atol=1e-12)
     assert joint[0].converged
     assert np.abs(joint[1].poses[:, 0] - joint[0].poses[:, 0]).max() > 0.3  # the moved inlay moved the femur
+
+
+def test_a_refused_coupled_step_gives_way_to_block_steps(coarse):
+    """The recorded case (tests/data/coupled_step_refused.npz: a wear step of the diagnosis's exact re-run
+    of bench kinematics x0.55 / x0.6, the worn inlay and its warm start): every residual is below the
+    coupled step's thresholds, but at the swing increment 44 (168 N axial, 11 nodes in contact) one
+    condyle carries the load and the z / varus-valgus tangent is nearly singular (a pivot about it), so
+    the coupled step of the cycle, one length for all increments, rises at every length: the solve held
+    every increment at its pose until it stalled and took the sequential start. The block steps that take
+    over converge it, on the host and on the device alike."""
+    from pathlib import Path
+
+    from warpwear.contact.model import ContactParams, ElasticFoundation
+    from warpwear.contact.newton import host_cyclic_newton
+    from warpwear.contact.solver import SolverParams, _cyclic_newton
+    from warpwear.waveforms import iso14243_1
+
+    imp, _, _ = coarse
+    d = np.load(Path(__file__).parent / "data" / "coupled_step_refused.npz")
+    inlay = dataclasses.replace(
+        imp.inlay, points=d["points"], normals=d["normals"], areas=d["areas"], thickness=d["thickness"]
+    )
+    K = d["start"].shape[0]
+    case = dataclasses.replace(
+        iso14243_1().resample(K),
+        percent=d["percent"],
+        flexion_deg=d["flexion"],
+        axial_force_N=d["axial"],
+        modes={"ap": "displacement", "ml": "displacement", "ie": "displacement", "vv": "force"},
+        targets={k: d[k] for k in ("ap", "ml", "ie", "vv")},
+        axial_force_ml_offset_mm=float(d["axial_ml_offset"]),
+        frequency_Hz=1.0,
+    )
+    params = ContactParams(elastic_modulus_MPa=float(d["E"]), friction_coefficient=float(d["mu"]))
+    model = ElasticFoundation(imp.femur, inlay, params)
+    model.set_time_step(1.0 / (case.frequency_Hz * K))
+    runs = []
+    for solve in (host_cyclic_newton, _cyclic_newton):
+        model.reset()
+        runs.append(solve(model, case, SolverParams(), d["start"].copy(), None))
+    host, dev = runs
+    assert host.history[1] == pytest.approx(host.history[0], rel=1e-9)  # the refused coupled step
+    assert host.converged and dev.converged and host.iterations == dev.iterations <= 8, (host.history, dev.history)
+    np.testing.assert_allclose(dev.poses, host.poses, rtol=0, atol=1e-9)

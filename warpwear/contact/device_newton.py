@@ -261,6 +261,7 @@ class DeviceNewton:
                 device=d,
             )
             wp.launch(cn.count_bad, dim=R, inputs=[b["bad"], b["bad_count"], b["state"]], device=d)
+        wp.launch(cn.refused_coupled, dim=(R, K), inputs=[b["state"], b["ok"], b["lam"]], device=d)
         wp.launch(
             cn.accept,
             dim=(R, K),

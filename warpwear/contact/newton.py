@@ -87,6 +87,7 @@ def host_cyclic_newton(model, bc, params: SolverParams, poses, first_prev, progr
     R, D, L, ev = residual(model, bc, poses, prev)
     run = _Newton(poses=poses, prev=prev, R=R, D=D, L=L, ev=ev, converged_at=np.full(K, -1))
     lowest, since = np.inf, 0
+    decoupled = False  # set for the rest of the solve once a coupled step is refused at every length
     for it in range(1, params.max_iterations + 1):
         r = R[:, fi]
         ok = np.all(np.abs(r) <= tol, axis=1)
@@ -107,7 +108,7 @@ def host_cyclic_newton(model, bc, params: SolverParams, poses, first_prev, progr
         no_contact = ev.contact_nodes == 0
         if np.any(no_contact):
             Dff[no_contact] -= np.diag(reg)[None] * 1e3
-        coupled = bool(np.all(np.abs(r) < couple))
+        coupled = bool(np.all(np.abs(r) < couple)) and not decoupled
         step = _newton_step(Dff, L[:, fi][:, :, fi], r, params.periodic, coupled)
         size = np.abs(step) / step_cap
         cap = np.minimum(1.0, 1.0 / np.maximum(size.max(axis=1), 1e-300))
@@ -117,7 +118,11 @@ def host_cyclic_newton(model, bc, params: SolverParams, poses, first_prev, progr
             cap, lam = np.full(K, cap.min()), np.ones(K)
         newton_norm = np.linalg.norm(step * weight, axis=1)
         ctx = (model, bc, params, free, tol, weight, first_prev)
-        trial, tprev, R, D, L, ev = _backtrack(ctx, poses, step, cap, lam, Dff, r, ok, newton_norm, coupled)
+        trial, tprev, R, D, L, ev, lam = _backtrack(ctx, poses, step, cap, lam, Dff, r, ok, newton_norm, coupled)
+        # a coupled step refused at its shortest length: one increment's linearisation fails far from its
+        # solution (a condyle about to touch, seen as a soft pivot about the other) and the single length
+        # of the cycle would hold every increment at its pose: the block steps, each its own length, go on
+        decoupled = decoupled or (coupled and not np.any(lam[~ok] > 0))
         poses, prev = trial, tprev
         run.poses, run.prev, run.R, run.D, run.L, run.ev, run.iterations = poses, prev, R, D, L, ev, it
     else:
@@ -147,7 +152,8 @@ def _backtrack(ctx, poses, step, cap, lam, Dff, r, ok, newton_norm, coupled: boo
     """Up to BACKTRACKS halvings of the step until every increment's trial is accepted (``_refused``);
     near the solution a trial that found no decrease keeps the old poses (far from it, the shortest
     step is taken: progress matters more there than monotonicity). A trial beyond the limits of the free
-    motion is refused (it would be reported as a dislocation). Returns the trial and its evaluation."""
+    motion is refused (it would be reported as a dislocation). Returns the trial, its evaluation and the
+    step lengths (0: an increment kept its pose)."""
     model, bc, params, free, tol, weight, first_prev = ctx
     fi = np.array(free)
     bad = np.zeros(len(poses), dtype=bool)
@@ -167,7 +173,7 @@ def _backtrack(ctx, poses, step, cap, lam, Dff, r, ok, newton_norm, coupled: boo
         if not bad.any():
             break
         lam = np.where(bad, 0.5 * lam, lam)
-    return trial, tprev, R, D, L, ev
+    return trial, tprev, R, D, L, ev, lam
 
 
 def _refused(R_new, r, corr, alpha, newton_norm, tol, weight, coupled: bool) -> np.ndarray:

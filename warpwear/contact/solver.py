@@ -12,8 +12,14 @@ bidiagonal, and cyclic for a periodic cycle (increment 0 follows increment K-1).
 Newton step solves that system exactly by block elimination (a linear recurrence over the increments
 closed by the periodicity condition); far from it (any increment's residual above ``COUPLE_BELOW_N``
 or ``COUPLE_BELOW_NMM``) the step is the block-diagonal one (block Jacobi: friction's coupling is weak, and
-an increment far from its equilibrium would otherwise spoil the steps of all the others). Per increment,
-the step is limited to a trust region and backtracked until the residual decreases.
+an increment far from its equilibrium would otherwise spoil the steps of all the others). The coupled
+step has one length for the whole cycle; where it is refused at every length, the solve takes block
+steps for the rest of the way: with every residual below those thresholds one increment can still be
+far from its solution in shape (at a swing increment that one condyle carries, the axial and
+varus-valgus tangent is nearly singular, a pivot about that condyle, and the step swings the other
+condyle deep into the inlay), and the one length would hold every increment at its pose until the solve
+stalled. Per increment, the step is limited to a trust region and backtracked until the residual
+decreases.
 
 Starts. A warm start (``initial``, e.g. the previous wear step's poses) is polished directly. A cold
 start (``SolverParams.cold_start``) drops the femur into light contact at every increment at once and
