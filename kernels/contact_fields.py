@@ -81,38 +81,44 @@ def generalized(q: vec6d, r: wp.vec3d, total: wp.vec3d) -> vec6d:
 
 
 @wp.func
-def far_fields(
-    run: int,
+def far_slip(q: vec6d, qp: vec6d, R: wp.mat33d, Rp: wp.mat33d, x: wp.vec3d, n: wp.vec3d) -> wp.vec3d:
+    """Sliding [mm] of the femoral material point now at node ``x`` (normal ``n``) since the previous
+    increment (pose ``qp``; ``R``, ``Rp`` the poses' rotations), tangential to the inlay: what
+    :func:`node_fields` computes, without a foot point."""
+    y = wp.transpose(R) * (x - wp.vec3d(q[0], q[1], q[2]))
+    xp = wp.vec3d(qp[0], qp[1], qp[2]) + Rp * y
+    return tangential(x - xp, n)
+
+
+@wp.func
+def rotations(q: vec6d, qp: vec6d):
+    """The rotations of a pose and of the previous one."""
+    return pose_rotation(q[3], q[4], q[5]), pose_rotation(qp[3], qp[4], qp[5])
+
+
+@wp.func
+def write_far(
     k: int,
     i: int,
     gap: wp.float64,
-    poses: wp.array2d(dtype=vec6d),
-    poses_prev: wp.array2d(dtype=vec6d),
-    nodes: wp.array2d(dtype=wp.vec3d),
-    node_normals: wp.array2d(dtype=wp.vec3d),
-    penetration: wp.array3d(dtype=wp.float64),
-    pressure: wp.array3d(dtype=wp.float64),
-    contact_fraction: wp.array3d(dtype=wp.float64),
-    normal_force: wp.array3d(dtype=wp.vec3d),
-    friction_force: wp.array3d(dtype=wp.vec3d),
-    slip: wp.array3d(dtype=wp.vec3d),
-    generalized_force: wp.array3d(dtype=vec6d),
+    u: wp.vec3d,
+    penetration: wp.array2d(dtype=wp.float64),
+    pressure: wp.array2d(dtype=wp.float64),
+    contact_fraction: wp.array2d(dtype=wp.float64),
+    normal_force: wp.array2d(dtype=wp.vec3d),
+    friction_force: wp.array2d(dtype=wp.vec3d),
+    slip: wp.array2d(dtype=wp.vec3d),
+    generalized_force: wp.array2d(dtype=vec6d),
 ):
-    """Outputs of a node beyond the reach of any contact: no load, the sliding as for every node (it needs
-    no foot point) and the lower bound of the gap as penetration."""
-    q = poses[run, k]
-    qp = poses_prev[run, k]
-    R = pose_rotation(q[3], q[4], q[5])
-    x = nodes[run, i]
-    y = wp.transpose(R) * (x - wp.vec3d(q[0], q[1], q[2]))
-    xp = wp.vec3d(qp[0], qp[1], qp[2]) + pose_rotation(qp[3], qp[4], qp[5]) * y
-    penetration[run, k, i] = -gap
-    pressure[run, k, i] = wp.float64(0.0)
-    contact_fraction[run, k, i] = wp.float64(0.0)
-    normal_force[run, k, i] = wp.vec3d()
-    friction_force[run, k, i] = wp.vec3d()
-    slip[run, k, i] = tangential(x - xp, node_normals[run, i])
-    generalized_force[run, k, i] = vec6d()
+    """Outputs of a node beyond the reach of any contact: no load, its sliding ``u`` (:func:`far_slip`: it
+    needs no foot point) and the lower bound ``gap`` of the gap as penetration (each written once)."""
+    penetration[k, i] = -gap
+    pressure[k, i] = wp.float64(0.0)
+    contact_fraction[k, i] = wp.float64(0.0)
+    normal_force[k, i] = wp.vec3d()
+    friction_force[k, i] = wp.vec3d()
+    slip[k, i] = u
+    generalized_force[k, i] = vec6d()
 
 
 @wp.func
@@ -123,8 +129,10 @@ def node_fields(
     corners: wp.mat33d,
     cnormals: wp.mat33d,
     edge: bool,
-    poses: wp.array(dtype=vec6d),
-    poses_prev: wp.array(dtype=vec6d),
+    q: vec6d,
+    qp: vec6d,
+    R: wp.mat33d,
+    Rp: wp.mat33d,
     nodes: wp.array(dtype=wp.vec3d),
     node_normals: wp.array(dtype=wp.vec3d),
     node_areas: wp.array(dtype=wp.float64),
@@ -141,13 +149,10 @@ def node_fields(
 ):
     """The fields of node ``i`` at increment ``k`` against the femoral face of ``corners`` and corner normals
     ``cnormals`` (rows) where its normal projection is ``bary`` (``edge``: the closest feature is an edge
-    or a vertex at the clamped ``bary``, the node is outside the femur); see :func:`contact_fields`."""
+    or a vertex at the clamped ``bary``, the node is outside the femur) at pose ``q`` after ``qp`` (``R``,
+    ``Rp`` their rotations); see :func:`contact_fields`."""
     zero = wp.float64(0.0)
-    q = poses[k]
-    qp = poses_prev[k]
-    R = pose_rotation(q[3], q[4], q[5])
     t = wp.vec3d(q[0], q[1], q[2])
-    Rp = pose_rotation(qp[3], qp[4], qp[5])
     tp = wp.vec3d(qp[0], qp[1], qp[2])
     x = nodes[i]
     y = wp.transpose(R) * (x - t)
@@ -234,10 +239,14 @@ def contact_fields(
     if evaluate[run] == 0:
         return
     f = face[run, k, i]
+    q = poses[run, k]
+    qp = poses_prev[run, k]
     if f == FAR_FIELD:
-        far_fields(
-            run, k, i, bary[run, k, i][0], poses, poses_prev, nodes, node_normals, penetration, pressure,
-            contact_fraction, normal_force, friction_force, slip, generalized_force,
+        R, Rp = rotations(q, qp)
+        u = far_slip(q, qp, R, Rp, nodes[run, i], node_normals[run, i])
+        write_far(
+            k, i, bary[run, k, i][0], u, penetration[run], pressure[run], contact_fraction[run], normal_force[run],
+            friction_force[run], slip[run], generalized_force[run],
         )  # fmt: skip
         return
     if f == -1:
@@ -256,6 +265,7 @@ def contact_fields(
     edge = f <= -2
     if edge:
         f = -f - 2
+    R, Rp = rotations(q, qp)
     node_fields(
         k,
         i,
@@ -263,8 +273,10 @@ def contact_fields(
         face_corners(f, fverts, ffaces),
         face_normals(f, fnormals),
         edge,
-        poses[run],
-        poses_prev[run],
+        q,
+        qp,
+        R,
+        Rp,
         nodes[run],
         node_normals[run],
         node_areas[run],
@@ -287,7 +299,8 @@ def contact_fields_local(
     bary: wp.array2d(dtype=wp.vec3d),
     corners: wp.array2d(dtype=wp.mat33d),
     corner_normals: wp.array2d(dtype=wp.mat33d),
-    shape: wp.array2d(dtype=wp.mat33d),
+    rot: wp.array(dtype=wp.mat33d),
+    rot_prev: wp.array(dtype=wp.mat33d),
     poses: wp.array(dtype=vec6d),
     poses_prev: wp.array(dtype=vec6d),
     nodes: wp.array(dtype=wp.vec3d),
@@ -307,14 +320,19 @@ def contact_fields_local(
     generalized_force: wp.array2d(dtype=vec6d),
 ):
     """:func:`contact_fields` with the foot face of every (increment, node) given by its corners [mm] and
-    corner normals (rows) instead of an index into the femoral mesh.
-
-    ``shape`` is no longer read: it held the face's shape operator [1/mm] when the penetration was measured
-    from an osculating quadric; the curvature now comes from the corner normals through the continuous
-    normal projection. It stays in the signature so that callers (``warpwear/diff/problem.py``) run
-    unchanged, and can go together with their gather of ``FemurSurface.face_curvature``."""
+    corner normals (rows) instead of an index into the femoral mesh (those of a FAR_FIELD pair are not
+    read), and the rotations of the poses given per increment (``rot``, ``rot_prev``: from the poses, by
+    the caller, so that neither they nor their adjoints are computed again for every node)."""
     k, i = wp.tid()
-    if face[k, i] == -1:
+    f = face[k, i]
+    if f == FAR_FIELD:  # beyond any contact (``bary[0]``: a lower bound of the gap): the sliding only
+        u = far_slip(poses[k], poses_prev[k], rot[k], rot_prev[k], nodes[i], node_normals[i])
+        write_far(
+            k, i, bary[k, i][0], u, penetration, pressure, contact_fraction, normal_force, friction_force, slip,
+            generalized_force,
+        )  # fmt: skip
+        return
+    if f == -1:
         write_empty(
             k, i, penetration, pressure, contact_fraction, normal_force, friction_force, slip, generalized_force
         )
@@ -326,8 +344,10 @@ def contact_fields_local(
         corners[k, i],
         corner_normals[k, i],
         face[k, i] <= -2,
-        poses,
-        poses_prev,
+        poses[k],
+        poses_prev[k],
+        rot[k],
+        rot_prev[k],
         nodes,
         node_normals,
         node_areas,

@@ -18,14 +18,8 @@ from .model import ContactEvaluation, ContactFields, ContactParams, _unpack_eval
 
 __all__ = ["ElasticFoundation"]
 
-FIELD_NAMES = (
-    "penetration_mm",
-    "pressure_MPa",
-    "contact_fraction",
-    "normal_force_N",
-    "friction_force_N",
-    "slip_mm",
-    "generalized_force",
+FIELD_NAMES = tuple(
+    "penetration_mm pressure_MPa contact_fraction normal_force_N friction_force_N slip_mm generalized_force".split()
 )
 
 
@@ -341,6 +335,11 @@ class ElasticFoundation:
         self.launch_foot_points(buf, self._all_rows(K), fraction_reach=fraction_reach)
         out = self.field_buffers(K)
         return out["contact_face"][run], out["bary"][run]
+
+    def measured_clearance(self, *, run: int = 0) -> np.ndarray:
+        """(K, N) lower bounds of the clearance [mm] of the pairs of ``run`` as the caches hold them (those
+        projected by the last :meth:`foot_points` measured there: their gap at its poses)."""
+        return self._clearance.numpy()[run].astype(np.float64)
 
     def launch_foot_points(self, buf: dict, evaluate, *, fraction_reach: bool) -> None:
         """Odometer, pose frames and the foot-point kernel for the packed rows of ``buf`` whose ``evaluate``

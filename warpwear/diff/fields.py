@@ -6,9 +6,10 @@ and are held constant: the kernel corrects the given projection by one Newton st
 normal projection onto the smooth (Phong) femur, so that its derivative is that of the projection itself
 (exact at the converged foot point) and the penetration is measured along the blended normal field as
 in the Warp solve. The foot face of every node is gathered from the (constant) femoral mesh in JAX and
-handed to ``kernels/contact_fields.py::contact_fields_local`` as per-node corners and corner normals (its
-``shape`` argument, the face curvature, is no longer read), ``block`` increments per launch in a
-``jax.lax.scan`` over the increments.
+handed to ``kernels/contact_fields.py::contact_fields_local`` as per-node corners and corner normals, with
+the rotations of the poses per increment, ``block`` increments per launch in a ``jax.lax.scan`` over the
+increments. Pairs beyond the reach of any contact (FAR_FIELD, three quarters of a cycle's) are not
+projected: the kernel takes their sliding only.
 
 Units: mm, N, MPa; poses in mm and rad, moments in N mm.
 """
@@ -20,7 +21,8 @@ import functools
 import numpy as np
 
 from ..contact.loads import external_generalized_force, restraint_generalized_force
-from ..frame import DOF_INDEX, DOF_IS_ANGLE, DOF_SIGN
+from ..frame import DOF_INDEX, DOF_IS_ANGLE, DOF_SIGN, rotation
+from ..kernels.contact_newton import FAR_FIELD
 
 __all__ = ["kernels", "default_block", "CycleFields"]
 
@@ -76,7 +78,6 @@ class CycleFields:
             "verts": jnp.asarray(femur.vertices),
             "corner_normals": jnp.asarray(femur.corner_normals.reshape(-1, 3, 3)),
             "faces": jnp.asarray(femur.faces.astype(np.int32)),
-            "curvature": jnp.asarray(femur.face_curvature),
         }
 
     def prescribed(self, ch):
@@ -121,14 +122,15 @@ class CycleFields:
         def one(_, xs):
             f, b, q, qp = xs
             fi = jnp.where(f <= -2, -f - 2, f)
-            fi = jnp.where(fi < 0, 0, fi)
+            fi = jnp.where((fi < 0) | (f == int(FAR_FIELD)), 0, fi)  # no face to gather: any will do
             corners = fem["verts"][fem["faces"][fi]]  # (B, N, 3, 3): rows are the corners
             o = k(
                 f,
                 b,
                 corners,
                 fem["corner_normals"][fi],
-                fem["curvature"][fi],
+                rotation(q, xp=jnp),  # once per increment, not per node (nor its adjoint)
+                rotation(qp, xp=jnp),
                 q,
                 qp,
                 nodes,
