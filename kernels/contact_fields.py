@@ -38,28 +38,6 @@ __all__ = ["contact_fields", "contact_fields_local", "increment_extrema"]
 
 
 @wp.func
-def write_empty(
-    k: int,
-    i: int,
-    penetration: wp.array2d(dtype=wp.float64),
-    pressure: wp.array2d(dtype=wp.float64),
-    contact_fraction: wp.array2d(dtype=wp.float64),
-    normal_force: wp.array2d(dtype=wp.vec3d),
-    friction_force: wp.array2d(dtype=wp.vec3d),
-    slip: wp.array2d(dtype=wp.vec3d),
-    generalized_force: wp.array2d(dtype=vec6d),
-):
-    """Outputs of a node with no femoral face in reach."""
-    penetration[k, i] = wp.float64(-1.0e3)
-    pressure[k, i] = wp.float64(0.0)
-    contact_fraction[k, i] = wp.float64(0.0)
-    normal_force[k, i] = wp.vec3d()
-    friction_force[k, i] = wp.vec3d()
-    slip[k, i] = wp.vec3d()
-    generalized_force[k, i] = vec6d()
-
-
-@wp.func
 def generalized(q: vec6d, r: wp.vec3d, total: wp.vec3d) -> vec6d:
     """Generalised force on the femur of ``total`` acting at lever arm ``r`` from its origin: ``F . v_j``
     with ``v_j`` the velocity of the femoral point per unit ``q_j`` (angular velocities of psi about the
@@ -111,7 +89,8 @@ def write_far(
     generalized_force: wp.array2d(dtype=vec6d),
 ):
     """Outputs of a node beyond the reach of any contact: no load, its sliding ``u`` (:func:`far_slip`: it
-    needs no foot point) and the lower bound ``gap`` of the gap as penetration (each written once)."""
+    needs no foot point) and the lower bound ``gap`` of the gap as penetration (each written once). A node
+    with no femoral face in reach is written with a gap of 1e3 mm and no sliding."""
     penetration[k, i] = -gap
     pressure[k, i] = wp.float64(0.0)
     contact_fraction[k, i] = wp.float64(0.0)
@@ -180,13 +159,10 @@ def node_fields(
     u = tangential(x - (tp + Rp * y), n_in)
     if p <= zero and frac <= zero:
         # clear of the femur: no load (an early exit, which also keeps the adjoint of these nodes cheap)
-        penetration[k, i] = g
-        pressure[k, i] = zero
-        contact_fraction[k, i] = zero
-        normal_force[k, i] = wp.vec3d()
-        friction_force[k, i] = wp.vec3d()
-        slip[k, i] = u
-        generalized_force[k, i] = vec6d()
+        write_far(
+            k, i, -g, u, penetration, pressure, contact_fraction, normal_force, friction_force, slip,
+            generalized_force,
+        )  # fmt: skip
         return
     eps = params[P_SLIP]
     m = wp.sqrt(wp.dot(u, u) + eps * eps)
@@ -241,26 +217,17 @@ def contact_fields(
     f = face[run, k, i]
     q = poses[run, k]
     qp = poses_prev[run, k]
-    if f == FAR_FIELD:
-        R, Rp = rotations(q, qp)
-        u = far_slip(q, qp, R, Rp, nodes[run, i], node_normals[run, i])
+    if f == FAR_FIELD or f == -1:  # beyond any contact (its sliding only), or no face in reach (nothing)
+        gap = wp.float64(1.0e3)
+        u = wp.vec3d()
+        if f == FAR_FIELD:
+            R0, Rp0 = rotations(q, qp)
+            gap = bary[run, k, i][0]
+            u = far_slip(q, qp, R0, Rp0, nodes[run, i], node_normals[run, i])
         write_far(
-            k, i, bary[run, k, i][0], u, penetration[run], pressure[run], contact_fraction[run], normal_force[run],
+            k, i, gap, u, penetration[run], pressure[run], contact_fraction[run], normal_force[run],
             friction_force[run], slip[run], generalized_force[run],
         )  # fmt: skip
-        return
-    if f == -1:
-        write_empty(
-            k,
-            i,
-            penetration[run],
-            pressure[run],
-            contact_fraction[run],
-            normal_force[run],
-            friction_force[run],
-            slip[run],
-            generalized_force[run],
-        )
         return
     edge = f <= -2
     if edge:
@@ -325,17 +292,16 @@ def contact_fields_local(
     the caller, so that neither they nor their adjoints are computed again for every node)."""
     k, i = wp.tid()
     f = face[k, i]
-    if f == FAR_FIELD:  # beyond any contact (``bary[0]``: a lower bound of the gap): the sliding only
-        u = far_slip(poses[k], poses_prev[k], rot[k], rot_prev[k], nodes[i], node_normals[i])
+    if f == FAR_FIELD or f == -1:  # beyond any contact (``bary[0]``: a lower bound of the gap), or no face
+        gap = wp.float64(1.0e3)
+        u = wp.vec3d()
+        if f == FAR_FIELD:
+            gap = bary[k, i][0]
+            u = far_slip(poses[k], poses_prev[k], rot[k], rot_prev[k], nodes[i], node_normals[i])
         write_far(
-            k, i, bary[k, i][0], u, penetration, pressure, contact_fraction, normal_force, friction_force, slip,
+            k, i, gap, u, penetration, pressure, contact_fraction, normal_force, friction_force, slip,
             generalized_force,
         )  # fmt: skip
-        return
-    if f == -1:
-        write_empty(
-            k, i, penetration, pressure, contact_fraction, normal_force, friction_force, slip, generalized_force
-        )
         return
     node_fields(
         k,
