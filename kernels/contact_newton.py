@@ -55,6 +55,9 @@ __all__ = ["pose_frames", "contact_newton", "foot_points", "advance_odometer", "
 
 #: ``contact_face`` of a pair beyond the reach of any contact (foot_points with ``fraction_reach``).
 FAR_FIELD = wp.constant(-2000000000)  # below every edge code -(f + 2)
+#: A pair is beyond the reach of any contact where its clearance exceeds half the side of its nodal cell
+#: (the reach of the contact fraction) by this margin [mm] (``foot_points``; diff/equilibrium.py).
+FAR_MARGIN_MM = wp.constant(wp.float64(1.0e-3))
 #: Layout of a row of the packed output: Q (6), D (36), L (36), statistics.
 O_Q = wp.constant(0)
 O_D = wp.constant(6)
@@ -243,7 +246,7 @@ def foot_points(
     k = int(batch[row, B_ROW])
     run = int(batch[row, B_RUN])
     gap = wp.float64(clearance[run, k, i]) - (odometer[run, k] - odometer_at[run, k, i])
-    if fraction_reach == 1 and gap > wp.float64(0.5) * wp.sqrt(node_areas[run, i]) + wp.float64(1.0e-3):
+    if fraction_reach == 1 and gap > wp.float64(0.5) * wp.sqrt(node_areas[run, i]) + FAR_MARGIN_MM:
         bary_out[run, k, i] = wp.vec3d(gap, wp.float64(0.0), wp.float64(0.0))
         contact_face[run, k, i] = FAR_FIELD
         return

@@ -103,11 +103,12 @@ def _line(x: np.ndarray, y: np.ndarray) -> tuple[float, float]:
 
 
 def _deleted_ratios(x: np.ndarray, y: np.ndarray, floor_mm3: float) -> tuple[np.ndarray, np.ndarray]:
-    """Each point's residual from the least-squares line of ``y`` on ``x`` through the other points, in
-    standard deviations of that prediction: the others' residual standard deviation (n - 3 degrees of
-    freedom; it holds a smooth departure from a line as well as the noise), never below ``floor_mm3``,
-    times sqrt(1 + h) for the point's leverage h. Judged against the others, an outlier can neither pull
-    the line towards itself nor widen the scale it is judged by."""
+    """Each point's residual from the least-squares line of ``y`` on ``x`` through the other points:
+    ``(ratio, size)``, ``size`` the residual over sqrt(1 + h) for the point's leverage h [units of y] and
+    ``ratio`` that in standard deviations of the prediction, the others' residual standard deviation
+    (n - 3 degrees of freedom; it holds a smooth departure from a line as well as the noise), never below
+    ``floor_mm3``. Judged against the others, an outlier can neither pull the line towards itself nor
+    widen the scale it is judged by."""
     ratio, size = np.zeros(len(x)), np.zeros(len(x))
     for i in range(len(x)):
         xo, yo = np.delete(x, i), np.delete(y, i)
@@ -142,8 +143,10 @@ def _specimen_outliers(stack: np.ndarray, floor_mm3: float) -> np.ndarray:
     scale and offset), not on the cycles: a test's wear history need not be straight (bedding-in, the
     soak controls' saturating uptake, kinematics that drift as the inlay wears), but its shape is shared
     by every specimen of the test, and against a line in cycles a curved history hid a 4 mg outlier among
-    six weighings. One weighing at a time is flagged, the largest ratio over all specimens first (a bad
-    weighing of one specimen shows at half its size in the others' references); in those references a
+    six weighings. One weighing at a time is considered, the largest deviation (``size``) over all
+    specimens first (a bad weighing of one specimen shows at half its size in the others' references,
+    which may be judged by a smaller scale), and flagged where its ratio exceeds
+    :data:`OUTLIER_THRESHOLD`, else the search ends; in those references a
     flagged weighing is replaced by its specimen's line through the rest (dropping it would change the
     references' mix of stations at that time alone), and every specimen keeps at least four."""
     out = np.zeros(stack.shape, dtype=bool)
@@ -201,14 +204,14 @@ def fit_wear_rate(
             f"the wear-rate regression over {start_cycles:g}..{end_cycles:g} cycles needs at least 3 points at 2 "
             f"or more times, got {n}; measure more often or widen the window"
         )
-    flagged: tuple[float, ...] = ()
-    if outliers is not None or robust_floor_mm3 is not None:
-        if outliers is not None:
-            out = np.broadcast_to(np.asarray(outliers, dtype=bool), np.shape(cycles)).ravel()[keep]
-        else:
-            out = _outliers(x, y, robust_floor_mm3)
-        flagged = tuple(float(v) for v in x[out] * 1e6)
-        x, y = x[~out], y[~out]
+    if outliers is not None:
+        out = np.broadcast_to(np.asarray(outliers, dtype=bool), np.shape(cycles)).ravel()[keep]
+    elif robust_floor_mm3 is not None:
+        out = _outliers(x, y, robust_floor_mm3)
+    else:
+        out = np.zeros(n, dtype=bool)
+    flagged = tuple(float(v) for v in x[out] * 1e6)
+    x, y = x[~out], y[~out]
     # the line itself is the one regression of the wear runs (:func:`warpwear.wear.rate.fit_wear_rate`)
     line = wear_rate_line(x * 1e6, y, start_cycles=start_cycles, end_cycles=end_cycles)
     return WearRateFit(

@@ -33,7 +33,7 @@ import numpy as np
 from ..contact.solver import residual as solver_residual
 from ..contact.solver import solve_cycle
 from ..errors import ContactError, ConvergenceError
-from ..kernels.contact_newton import FAR_FIELD
+from ..kernels.contact_newton import FAR_FIELD, FAR_MARGIN_MM
 
 __all__ = ["Equilibrium", "cyclic_adjoint"]
 
@@ -242,7 +242,7 @@ class Equilibrium:
         face, bary = self.model.foot_points(poses, fraction_reach=True)
         face, bary = face.numpy().copy(), bary.numpy().copy()
         gap = self.model.measured_clearance()
-        measured = (face >= 0) & (gap > 0.5 * np.sqrt(areas) + 1.0e-3 + 1.0e-6 * np.abs(gap))
+        measured = (face >= 0) & (gap > 0.5 * np.sqrt(areas) + float(FAR_MARGIN_MM) + 1.0e-6 * np.abs(gap))
         face[measured] = FAR_FIELD
         bary[measured] = 0.0
         bary[measured, 0] = gap[measured]
