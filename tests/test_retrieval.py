@@ -100,5 +100,15 @@ def test_retrieval_beside_a_model_run_and_the_cli(case, tmp_path):
         ]
     )
     out = json.loads((tmp_path / "o" / "retrieval.json").read_text())
-    assert out["penetration_volume_mm3"] == pytest.approx(m["penetration_volume_mm3"], rel=0.3)
+    # the CLI writes what the API finds for the same file ...
+    from warpwear.config import load_config
+    from warpwear.diagnose.retrieval import retrieval
+
+    api = retrieval(path, load_config(tmp_path / "c.toml"))
+    assert out["penetration_volume_mm3"] == pytest.approx(api.volume_mm3, rel=1e-9)
+    # ... and that recovers the dimple as the accuracy test asks (5 of its standard uncertainties): this
+    # scan is another draw than the fixture's, and comparing the two within 30 % failed for some seeds
+    ok = np.isfinite(api.deviation_mm)
+    truth = float(np.sum(grid.areas[ok] * dev[ok]))
+    assert abs(api.volume_mm3 - truth) < 5 * api.volume_std_mm3, (api.volume_mm3, api.volume_std_mm3, truth)
     assert (tmp_path / "o" / "retrieval.png").exists()
