@@ -38,13 +38,20 @@ def tangent_basis(n, xp=None):
     return t1, xp.cross(n, t1)
 
 
+def _along(v, d):
+    """Components of the vectors ``v`` (..., N, m) along the per-node directions ``d`` (N, m)."""
+    return (v * d).sum(axis=-1)
+
+
 def work_vectors(p, slip, normals):
     """Frictional-work vectors ``w_k = p_k u_k`` of every increment in the tangent basis of each node, (K,
     N, 2), with the interval pressure the mean of both ends (trapezoid rule; the factor mu A cancels)."""
     jnp = _jax().numpy
     w = 0.5 * (p + jnp.roll(p, 1, axis=0))
     t1, t2 = tangent_basis(normals, jnp)
-    return jnp.stack([w * jnp.einsum("kni,ni->kn", slip, t1), w * jnp.einsum("kni,ni->kn", slip, t2)], -1)
+    # products summed over the last axis rather than einsum: XLA's CPU backend lowers "kni,ni->kn" to a
+    # batched dot over the nodes, with two transposes of the (K, N, 3) array (about 0.2 s a wear step)
+    return jnp.stack([w * _along(slip, t1), w * _along(slip, t2)], -1)
 
 
 def principal_signs(p, slip, normals, device: str):
@@ -77,8 +84,8 @@ def principal_signs(p, slip, normals, device: str):
     p, slip, normals = sg(p), sg(slip), sg(normals)
     e3 = jax.pure_callback(host, jax.ShapeDtypeStruct((N, 3), jnp.float64), p, slip, normals)
     t1, t2 = tangent_basis(normals, jnp)
-    e_star = jnp.stack([jnp.einsum("ni,ni->n", e3, t1), jnp.einsum("ni,ni->n", e3, t2)], -1)
-    return sg(jnp.where(jnp.einsum("kni,ni->kn", work_vectors(p, slip, normals), e_star) >= 0, 1.0, -1.0))
+    e_star = jnp.stack([_along(e3, t1), _along(e3, t2)], -1)
+    return sg(jnp.where(_along(work_vectors(p, slip, normals), e_star) >= 0, 1.0, -1.0))
 
 
 def cross_shear(wv, signs):
@@ -86,13 +93,13 @@ def cross_shear(wv, signs):
     the sign pattern (K, N) of the principal orientation: ``W_par = |sum_k s_k w_k|`` (the maximum of the
     directional work), ``W_perp = sum_k |w_k . e_perp|``. 0 for a node that does not slide."""
     jnp = _jax().numpy
-    A = jnp.einsum("kn,kni->ni", signs, wv)
+    A = (signs[..., None] * wv).sum(axis=0)
     # |A| = W_par at the maximum; nodes without sliding have A = 0 (CS = 0): keep their gradients finite
     sq = jnp.sum(A * A, axis=1)
     moving = sq > 1e-300
     norm = jnp.where(moving, jnp.sqrt(jnp.where(moving, sq, 1.0)), 0.0)
     e = A / jnp.where(moving, norm, 1.0)[:, None]
     perp = jnp.stack([-e[:, 1], e[:, 0]], -1)
-    w_perp = jnp.abs(jnp.einsum("kni,ni->kn", wv, perp)).sum(axis=0)
+    w_perp = jnp.abs(_along(wv, perp)).sum(axis=0)
     total = norm + w_perp
     return jnp.where(moving, w_perp / jnp.where(moving, total, 1.0), 0.0)
