@@ -2,7 +2,7 @@
 
 Times, for the built-in implant under ISO 14243-1: the FE model's set-up (mesh, assembly, factorisation),
 the surface compliance condensed once), a cold contact cycle (sweep start), a warm cycle (from the
-converged poses, as inside a wear step) and the whole wear and creep run (which builds its own model and
+converged poses, as inside a wear step; the median of five) and the whole wear and creep run (which builds its own model and
 rebuilds the compliance as the surface wears), for ``[contact] model = "ef"`` and ``"fe"``, and the FE/EF
 ratios of the warm cycle and of the run (goal: 10). Kernels are compiled by a short coarse run first.
 
@@ -16,10 +16,16 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
+
 from warpwear.build import boundary_conditions, contact_model
 from warpwear.build import implant as build_implant
 from warpwear.contact.cycle import solve_contact_cycle
 from warpwear.fe.params import FEParams
+
+#: warm cycles timed, the median reported: one cycle takes 0.2-0.3 s with the elastic foundation, where
+#: the timings of a shared 2-core machine vary by a third from one cycle to the next
+WARM_REPEATS = 5
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from fe_vs_ef import configs  # noqa: E402  (the comparison's configurations, beside this script)
@@ -48,9 +54,13 @@ def main(argv: list[str] | None = None) -> dict:
         t1 = time.perf_counter()
         cold = solve_contact_cycle(model, bc, cfg.solver)
         t2 = time.perf_counter()
-        solve_contact_cycle(model, bc, cfg.solver, initial=cold.solution.poses)
+        warm = []
+        for _ in range(WARM_REPEATS):
+            tw = time.perf_counter()
+            solve_contact_cycle(model, bc, cfg.solver, initial=cold.solution.poses)
+            warm.append(time.perf_counter() - tw)
         t3 = time.perf_counter()
-        out[name] = {"setup_s": t1 - t0, "cold_cycle_s": t2 - t1, "warm_cycle_s": t3 - t2}
+        out[name] = {"setup_s": t1 - t0, "cold_cycle_s": t2 - t1, "warm_cycle_s": float(np.median(warm))}
         if not args.no_run:
             sim = wear_simulation(setup(cfg, implant_=implant, bc=bc))  # the run builds its own model
             res = sim.run()

@@ -137,7 +137,8 @@ class FiniteElementInlay(ElasticFoundation):
     def flexibility(self, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
         """``S[rows][:, cols]`` of the surface flexibility [mm/N] at the current modulus."""
         S = self._elastic.flexibility(rows, cols)
-        return S * (self._fe_modulus / self.params.elastic_modulus_MPa)
+        ratio = self._fe_modulus / self.params.elastic_modulus_MPa
+        return S if ratio == 1.0 else S * ratio
 
     def _fe_buffers(self, B: int) -> dict:
         import warp as wp
@@ -405,8 +406,8 @@ class FiniteElementInlay(ElasticFoundation):
         face, bary = self.foot_points(poses)
         d = self.device
 
-        def dev(x, dtype):
-            return wp.array(np.ascontiguousarray(x), dtype=dtype, device=d)
+        def dev(x, dtype):  # on the CPU the arrays made here are taken as they are (no copy)
+            return wp.array(np.ascontiguousarray(x), dtype=dtype, device=d, copy=False)
 
         from ..kernels.contact_funcs import vec6d
 

@@ -207,7 +207,9 @@ class ElasticInlay:
             raise RuntimeError(f"the condensed surface stiffness is not positive definite (LAPACK info {info})")
         upper = np.triu_indices(N, k=1)
         c[upper] = c.T[upper]  # dpotri fills the lower triangle
-        return c
+        # LAPACK's result is in Fortran order: its transpose (the same matrix, symmetric to the bit) is in
+        # C order, where a row of S is contiguous, as the contact solver's gathers of rows want it
+        return c.T
 
     def _sum_elements(self, Ke: np.ndarray, n: int) -> sp.csr_matrix:
         """Sparse sum of element matrices (M, 12, 12) at the element DOFs."""
@@ -242,6 +244,10 @@ class ElasticInlay:
             return S
         rows = np.arange(len(S)) if rows is None else np.asarray(rows)
         cols = np.arange(len(S)) if cols is None else np.asarray(cols)
+        if len(rows) > len(cols):
+            # S is symmetric to the bit (_condensed_flexibility mirrors its triangle): gather the fewer
+            # whole rows, contiguous in memory, rather than a few scattered entries of every row
+            return S[np.ix_(cols, rows)].T
         return S[np.ix_(rows, cols)]
 
     # -- stress --------------------------------------------------------------------------------------
