@@ -194,22 +194,27 @@ class ElasticInlay:
         t = np.arange(n - N, n)
         if not (np.array_equal(self._lu.perm_c[t], t) and np.array_equal(self._lu.perm_r[t], t)):
             raise RuntimeError("SuperLU moved the condensed unknowns: the surface flexibility cannot be read off")
-        # the factor's trailing blocks, one copy of the factor at a time (they are large)
-        Ltt = _trailing_block(self._lu.L, N)
-        stiffness = Ltt @ _trailing_block(self._lu.U, N)
-        del Ltt
-        # symmetric positive definite (the condensed stiffness of a body fixed on its back): invert by
-        # Cholesky in place
-        c, info = lapack.dpotrf(stiffness, lower=1, overwrite_a=1)
-        if info == 0:
-            c, info = lapack.dpotri(c, lower=1, overwrite_c=1)
+        # K is symmetric positive definite and factorised without pivoting (natural order, no row
+        # interchanges, symmetric mode), so U = D L^T up to rounding and the Schur complement
+        # L_tt U_tt = U_tt^T D^-1 U_tt has the Cholesky factor D^-1/2 U_tt. Read from U alone: SuperLU
+        # builds L afresh at every access (15 s at the default mesh), and the dense product and its
+        # Cholesky factorisation (5 s) are not needed
+        Utt = _trailing_block(self._lu.U, N)
+        pivots = np.diag(Utt).copy()
+        if not np.all(pivots > 0.0):
+            raise RuntimeError("the condensed surface stiffness is not positive definite (a pivot <= 0)")
+        lower = (Utt / np.sqrt(pivots)[:, None]).T  # Fortran order, as LAPACK works in place
+        del Utt
+        c, info = lapack.dpotri(lower, lower=1, overwrite_c=1)
         if info != 0:
             raise RuntimeError(f"the condensed surface stiffness is not positive definite (LAPACK info {info})")
-        upper = np.triu_indices(N, k=1)
-        c[upper] = c.T[upper]  # dpotri fills the lower triangle
-        # LAPACK's result is in Fortran order: its transpose (the same matrix, symmetric to the bit) is in
-        # C order, where a row of S is contiguous, as the contact solver's gathers of rows want it
-        return c.T
+        # dpotri fills the lower triangle (the upper one holds the zeros of the factor): mirrored, S is
+        # symmetric to the bit, and kept in C order, where a row is contiguous, as the contact solver's
+        # gathers of rows want it
+        diagonal = np.diag(c).copy()
+        S = np.ascontiguousarray(c + c.T)
+        S[np.diag_indices(N)] = diagonal
+        return S
 
     def _sum_elements(self, Ke: np.ndarray, n: int) -> sp.csr_matrix:
         """Sparse sum of element matrices (M, 12, 12) at the element DOFs."""
