@@ -1,10 +1,11 @@
 """Benchmark of the finite-element inlay against the elastic foundation on the same device.
 
-Times, for the built-in implant under ISO 14243-1: the FE model's set-up (mesh, assembly, factorisation),
+Times, for the built-in implant under ISO 14243-1: the FE model's set-up (mesh, assembly, factorisation,
 the surface compliance condensed once), a cold contact cycle (sweep start), a warm cycle (from the
-converged poses, as inside a wear step; the median of five) and the whole wear and creep run (which builds its own model and
-rebuilds the compliance as the surface wears), for ``[contact] model = "ef"`` and ``"fe"``, and the FE/EF
-ratios of the warm cycle and of the run (goal: 10). Kernels are compiled by a short coarse run first.
+converged poses, as inside a wear step; the median of five) and the whole wear and creep run (which
+builds its own model and rebuilds the compliance as the surface wears), for ``[contact] model = "ef"``
+and ``"fe"``, and the FE/EF ratios of the warm cycle and of the run (goal: 10). Kernels are compiled by
+a short coarse run first.
 
     python studies/bench_fe.py [--device cuda:0] [--cycles 5e6] [--smoke]
 """
