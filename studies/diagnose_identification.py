@@ -8,7 +8,7 @@ and diagnosed blind with the whole registry.
 
     python studies/diagnose_identification.py [--cases N] [--null N] [--outside N] [--seed S]
                                               [--out DIR] [--smoke] [--effects ...] [--device cpu]
-                                              [--jobs J] [--scan-read]
+                                              [--jobs J] [--scan-read] [--shard I/N]
 
 Resumable: every case is written to ``DIR/<effect>-<case>.json`` as soon as it is diagnosed (whole or not
 at all) and skipped when the study is run again; the table is made from every file in ``DIR``. Prints per
@@ -19,7 +19,9 @@ a gain on the held-out measures; then the goals of issue 14 (in-registry named >
 The cases run case-major (case 0 of every effect, then case 1, ...), so that a study stopped early
 has about as many cases of each effect. ``--jobs J`` diagnoses J cases at once in processes of their
 own (each with its model cache, its causes fitted one at a time, BLAS and XLA held to one thread): the
-verdicts are those of the serial study, as every case depends on its seed only.
+verdicts are those of the serial study, as every case depends on its seed only. ``--shard I/N`` takes
+every N-th case of the whole case-major list, starting at the I-th (0 <= I < N), so that N machines can
+share a study; their folders, merged, make the table of the whole.
 --smoke: one case of three effects. Units: as warpwear.diagnose.
 """
 
@@ -65,15 +67,32 @@ def _run_case(effect, seed, folder: Path, cache, generator, config, options=None
     return row
 
 
+def _shard(text: str | None) -> tuple[int, int]:
+    """``"I/N"`` -> (I, N), checked; None -> (0, 1), the whole study."""
+    if text is None:
+        return 0, 1
+    try:
+        i, n = (int(v) for v in text.split("/"))
+    except ValueError:
+        raise SystemExit(f"--shard {text!r}: expected I/N with integers, e.g. 0/3") from None
+    if not 0 <= i < n:
+        raise SystemExit(f"--shard {text!r}: I must be in 0 .. N-1")
+    return i, n
+
+
 def _todo(args) -> list[tuple]:
-    """(effect, tag, case, seed) of every case not yet in ``args.out``, case-major."""
+    """(effect, tag, case, seed) of every case of this shard not yet in ``args.out``, case-major."""
     effects = _effects(args)
-    todo = []
+    first, step = _shard(args.shard)
+    todo, k = [], 0
     for c in range(max((n for _, n in effects), default=0)):
         for i, (effect, cases) in enumerate(effects):
+            if c >= cases:
+                continue
             tag = "none" if effect is None else effect
-            if c < cases and not (args.out / f"{tag}-{c:03d}.json").is_file():
+            if k % step == first and not (args.out / f"{tag}-{c:03d}.json").is_file():
                 todo.append((effect, tag, c, args.seed + 1000 * i + c))
+            k += 1
     return todo
 
 
@@ -190,6 +209,7 @@ def main(argv=None) -> dict:
     ap.add_argument(
         "--scan-read", action="store_true", help="compare the maps as the scan chain reads them (DiagnoseOptions)"
     )
+    ap.add_argument("--shard", default=None, help="I/N: every N-th case from the I-th (machines sharing a study)")
     args = ap.parse_args(argv)
 
     args.out.mkdir(parents=True, exist_ok=True)

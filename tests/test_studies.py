@@ -55,13 +55,18 @@ def test_solver_sweep_smoke():
 
 def test_identification_study_runs_case_major_and_resumes(tmp_path):
     """The identification study's cases come case-major (a study stopped early holds about as many cases of
-    each effect), with the seeds of the serial study, and a case already written is not run again."""
+    each effect), with the seeds of the serial study; its shards share the cases out, each case to one shard
+    whatever is already done; and a case already written is not run again."""
     mod = _load("diagnose_identification")
     effects = ["none", "wear-factor", "slope"]
-    args = mod.argparse.Namespace(effects=effects, cases=3, smoke=False, seed=7, out=tmp_path)
+    args = mod.argparse.Namespace(effects=effects, cases=3, smoke=False, seed=7, out=tmp_path, shard=None)
     todo = mod._todo(args)
     assert [(t, c) for _, t, c, _ in todo[:4]] == [("none", 0), ("wear-factor", 0), ("slope", 0), ("none", 1)]
     assert len(todo) == 9 and len({s for *_, s in todo}) == 9
     assert dict(((t, c), s) for _, t, c, s in todo)[("slope", 2)] == 7 + 1000 * 2 + 2
+    shards = [mod._todo(mod.argparse.Namespace(**(vars(args) | {"shard": f"{i}/4"}))) for i in range(4)]
+    assert sorted(sum(shards, []), key=str) == sorted(todo, key=str) and all(len(s) in (2, 3) for s in shards)
     (tmp_path / "wear-factor-001.json").write_text("{}")
     assert ("wear-factor", 1) not in [(t, c) for _, t, c, _ in mod._todo(args)]
+    shard = mod._todo(mod.argparse.Namespace(**(vars(args) | {"shard": "1/4"})))
+    assert shard == [item for item in shards[1] if item[1:3] != ("wear-factor", 1)]
