@@ -2,11 +2,16 @@
 steps, for every parameter class, under a chosen wear law.
 
     python studies/gradient_check.py [--law cs-cp|archard|contact-area] [--smoke] [--dead-zones none|iso]
+                                     [--model ef|fe] [--inlay-mm H] [--increments K]
+                                     [--step-factor S] [--tolerance-factor T] [--only PATH ...]
 
 Prints, per parameter, the gradient, the central differences at h and h/4, their relative differences
 to the gradient and the normalised sensitivity dW/dp * p / W. Where the two differences disagree with
 each other the wear is not smooth at the scale of h (see tests/test_diff.py for the known cases:
-cross-shear under k(CS, CP) for the ML position and friction; the IE torque inside the dead zone).
+cross-shear under k(CS, CP) for the ML position and friction; the IE torque inside the dead zone; and
+tests/test_fe_gradient.py for the finite-element inlay, ``--model fe``, whose forces bend sharply as a node
+enters contact, so that its weak sensitivities need small steps, ``--step-factor 0.01``, and a tight
+solver, ``--tolerance-factor 0.001``). Every difference starts from the solution at the base point.
 Units: mm, N, MPa, deg; volume in mm^3 per cycle.
 """
 
@@ -52,6 +57,14 @@ def main(argv=None) -> list[dict]:
         help="the ISO 14243-1 restraint's free zones: none (springs act from the reference position on; "
         "default, where finite differences converge) or iso (+-2.5 mm, +-6 deg)",
     )
+    ap.add_argument("--model", default="ef", choices=["ef", "fe"], help="[contact] model")
+    ap.add_argument("--inlay-mm", type=float, default=None, help="inlay mesh resolution [mm]")
+    ap.add_argument("--increments", type=int, default=None, help="increments per cycle")
+    ap.add_argument("--step-factor", type=float, default=1.0, help="multiplies every step h")
+    ap.add_argument(
+        "--tolerance-factor", type=float, default=1.0, help="multiplies the solver's force and moment tolerances"
+    )
+    ap.add_argument("--only", nargs="*", default=None, help="parameters to check (group/name)")
     args = ap.parse_args(argv)
 
     import jax
@@ -60,16 +73,28 @@ def main(argv=None) -> list[dict]:
     from warpwear.jobs.sensitivity import study_config
 
     cfg = study_config(smoke=args.smoke, dead_zones=args.dead_zones == "iso")
-    cfg = cfg.replace(wear=dataclasses.replace(cfg.wear, law=args.law))
+    cfg = cfg.replace(
+        wear=dataclasses.replace(cfg.wear, law=args.law), contact=cfg.contact.replace(model=args.model)
+    )
+    if args.inlay_mm:
+        cfg = cfg.replace(implant=dataclasses.replace(cfg.implant, inlay_resolution_mm=args.inlay_mm))
+    if args.increments:
+        cfg = cfg.replace(loading=dataclasses.replace(cfg.loading, increments=args.increments))
+    sp, t = cfg.solver, args.tolerance_factor
+    cfg = cfg.replace(
+        solver=dataclasses.replace(sp, tol_force_N=sp.tol_force_N * t, tol_moment_Nmm=sp.tol_moment_Nmm * t)
+    )
     prob = CycleProblem(cfg)
     theta = prob.default_parameters()
+    value, grad = jax.value_and_grad(lambda t: prob.cycle(t)["volume_mm3"])(theta)
+    value = float(value)
+    base = prob.warm_start.copy()
 
     def f(t):
+        prob.warm_start = base.copy()  # every difference from the base point's solution
         return prob.cycle(t)["volume_mm3"]
 
-    value, grad = jax.value_and_grad(f)(theta)
-    value = float(value)
-    print(f"law {args.law}: wear of a cycle {value:.6e} mm^3")
+    print(f"law {args.law}, model {args.model}: wear of a cycle {value:.6e} mm^3")
 
     def moved(path, x):
         t = jax.tree_util.tree_map(lambda a: a, theta)
@@ -78,9 +103,13 @@ def main(argv=None) -> list[dict]:
 
     rows = []
     smoke = {"scale/flexion_deg", "scale/axial_force_N", "phase_pct/flexion_deg", "model/wear_scale"}
-    for path, h in [c for c in CASES if "/".join(c[0]) in smoke] if args.smoke else CASES:
+    cases = [c for c in CASES if "/".join(c[0]) in smoke] if args.smoke else CASES
+    if args.only:
+        cases = [c for c in CASES if "/".join(c[0]) in args.only]
+    for path, h in cases:
         if path[1] not in theta[path[0]]:
             continue
+        h = h * args.step_factor
         x0 = theta[path[0]][path[1]]
         ad = float(grad[path[0]][path[1]])
         fds = [(float(f(moved(path, x0 + s))) - float(f(moved(path, x0 - s)))) / (2 * s) for s in (h, h / 4)]

@@ -232,22 +232,6 @@ def test_equilibrium_of_the_fe_cycle(tmp_path):
     assert np.allclose(fz, np.asarray(bc.axial_force_N), rtol=0.05)
 
 
-def test_differentiable_cycle_refuses_the_fe_inlay():
-    """CycleProblem with [contact] model = "fe" says that gradients need the elastic foundation."""
-    import dataclasses
-
-    from warpwear import Config
-    from warpwear.diff import CycleProblem
-
-    cfg = Config.default()
-    cfg = cfg.replace(
-        implant=dataclasses.replace(cfg.implant, inlay_resolution_mm=2.5, femur_resolution_mm=1.5),
-        contact=cfg.contact.replace(model="fe"),
-    )
-    with pytest.raises(ConfigError, match="elastic foundation"):
-        CycleProblem(cfg)
-
-
 def test_contact_model_key_is_validated():
     """An unknown [contact] model is refused with the two names to use."""
     from warpwear import Config

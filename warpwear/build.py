@@ -160,22 +160,16 @@ def setup(
     return s
 
 
-def contact_model(implant_, params, device: str = "cpu", *, differentiable: bool = False):
+def contact_model(implant_, params, device: str = "cpu"):
     """The contact model that ``params.model`` (``[contact] model``) names, of an implant on a device: the
     elastic foundation (``"ef"``, :class:`~warpwear.contact.model.ElasticFoundation`) or the finite-element
     inlay (``"fe"``, :class:`~warpwear.fe.contact.FiniteElementInlay`, meshed under the articulating
-    surface down to the back of ``implant_.inlay_mesh``). ``differentiable``: for the JAX cycle, which
-    differentiates the elastic foundation only (a clear error for ``"fe"``)."""
+    surface down to the back of ``implant_.inlay_mesh``). Both serve the JAX cycle as well
+    (:class:`~warpwear.diff.CycleProblem`)."""
     from .contact.model import ElasticFoundation
-    from .errors import ConfigError
 
     if params.model == "ef":
         return ElasticFoundation(implant_.femur, implant_.inlay, params, device=device)
-    if differentiable:
-        raise ConfigError(
-            '[contact] model = "fe": the differentiable cycle (warpwear sensitivity, diagnose, CycleProblem) '
-            'differentiates the elastic foundation only; use model = "ef" for gradients'
-        )
     from .fe.contact import FiniteElementInlay
 
     return FiniteElementInlay(

@@ -23,6 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..errors import ConfigError
 from ..frame import DOF_INDEX, pose_to_kinematics
 from ..wear.laws.creep import cycles_to_minutes
 from .measurements import InlayGrid, Measurements, measurements_from_bundle
@@ -182,6 +183,11 @@ class TestModel:
         from ..build import wear_simulation
         from ..diff import CycleProblem
 
+        if config.contact.model != "ef":
+            raise ConfigError(
+                f'[contact] model = "{config.contact.model}": warpwear diagnose fits through the wear steps, whose '
+                'creep is differentiated on the elastic foundation only; diagnose with model = "ef"'
+            )
         self.config = config
         self.device = device
         self.implant = build_implant(config.implant)

@@ -26,6 +26,7 @@ import numpy as np
 
 from ..config import Config
 from ..contact.solver import free_dofs
+from ..errors import ConfigError
 from ..geometry.surface import displaced_geometry
 from . import parameters, twins
 from .equilibrium import Equilibrium
@@ -68,7 +69,7 @@ class CycleProblem:
         self.contact = self.config.contact
         self.wear = self.config.wear
         self.creep = self.config.creep
-        self.model = contact_model(self.implant, self.contact, self.device, differentiable=True)
+        self.model = contact_model(self.implant, self.contact, self.device)
         self.free = np.array(free_dofs(self.bc0))
         self.K = self.bc0.increments
         self.N = self.implant.inlay.node_count
@@ -78,9 +79,21 @@ class CycleProblem:
         if self.K % self.block:
             raise ValueError(f"block={self.block} must divide the {self.K} increments of the cycle")
         s = self.implant.inlay
-        self.fields = CycleFields(
-            self.bc0, self.implant.femur, s.knee_side, self.contact, self.free, self.block, self.wear.spec
+        fields_args = (
+            self.bc0,
+            self.implant.femur,
+            s.knee_side,
+            self.contact,
+            self.free,
+            self.block,
+            self.wear.spec,
         )
+        if self.finite_element:
+            from .fe_fields import FECycleFields
+
+            self.fields = FECycleFields(*fields_args, self.model)
+        else:
+            self.fields = CycleFields(*fields_args)
         #: the equilibrium of the cycle (its warm start: :attr:`warm_start`)
         self.equilibrium = Equilibrium(self.model, self.fields, self.contact, self.config.solver, s)
         self._static = {
@@ -205,9 +218,21 @@ class CycleProblem:
             "thickness_mm": geometry[3],
         }
 
+    @property
+    def finite_element(self) -> bool:
+        """Whether the inlay is the finite-element one (``[contact] model = "fe"``)."""
+        return self.contact.model == "fe"
+
     def creep_increment(self, theta, mean_pressure, thickness, t0_min, t1_min):
         """Creep depth [mm] added between two times [min] (differentiable in the creep scale and the
-        pressure): the Warp creep kernel of the creep law."""
+        pressure): the Warp creep kernel of the creep law. The elastic foundation's only: the creep of the
+        finite-element inlay (the von Mises field of the whole inlay) is not differentiated."""
+        if self.finite_element:
+            raise ConfigError(
+                '[contact] model = "fe": the creep of the finite-element inlay is not differentiated, so the '
+                "gradients through the wear steps (warpwear sensitivity's wear loop, warpwear diagnose) need "
+                'model = "ef"; CycleProblem.cycle differentiates the wear of one cycle on either model'
+            )
         jnp = _jax().numpy
         k = kernels(self.K, self.N, self.block, self.wear.spec)["creep"]
         pars = parameters.creep_array(theta, self.creep, self.contact.poisson_ratio)
