@@ -69,6 +69,19 @@ def far_slip(q: vec6d, qp: vec6d, R: wp.mat33d, Rp: wp.mat33d, x: wp.vec3d, n: w
 
 
 @wp.func
+def far_pair(f: int, b: wp.vec3d, q: vec6d, qp: vec6d, R: wp.mat33d, Rp: wp.mat33d, x: wp.vec3d, n: wp.vec3d):
+    """The gap [mm] and sliding [mm] of a pair with no projection: FAR_FIELD (beyond any contact; ``b[0]``, its
+    foot coordinates, holds a lower bound of the gap) its sliding (:func:`far_slip`), -1 (no femoral
+    face in reach) a gap of 1e3 mm and none."""
+    gap = wp.float64(1.0e3)
+    u = wp.vec3d()
+    if f == FAR_FIELD:
+        gap = b[0]
+        u = far_slip(q, qp, R, Rp, x, n)
+    return gap, u
+
+
+@wp.func
 def rotations(q: vec6d, qp: vec6d):
     """The rotations of a pose and of the previous one."""
     return pose_rotation(q[3], q[4], q[5]), pose_rotation(qp[3], qp[4], qp[5])
@@ -218,12 +231,11 @@ def contact_fields(
     q = poses[run, k]
     qp = poses_prev[run, k]
     if f == FAR_FIELD or f == -1:  # beyond any contact (its sliding only), or no face in reach (nothing)
-        gap = wp.float64(1.0e3)
-        u = wp.vec3d()
+        R0 = wp.identity(3, dtype=wp.float64)
+        Rp0 = R0
         if f == FAR_FIELD:
             R0, Rp0 = rotations(q, qp)
-            gap = bary[run, k, i][0]
-            u = far_slip(q, qp, R0, Rp0, nodes[run, i], node_normals[run, i])
+        gap, u = far_pair(f, bary[run, k, i], q, qp, R0, Rp0, nodes[run, i], node_normals[run, i])
         write_far(
             k, i, gap, u, penetration[run], pressure[run], contact_fraction[run], normal_force[run],
             friction_force[run], slip[run], generalized_force[run],
@@ -293,11 +305,7 @@ def contact_fields_local(
     k, i = wp.tid()
     f = face[k, i]
     if f == FAR_FIELD or f == -1:  # beyond any contact (``bary[0]``: a lower bound of the gap), or no face
-        gap = wp.float64(1.0e3)
-        u = wp.vec3d()
-        if f == FAR_FIELD:
-            gap = bary[k, i][0]
-            u = far_slip(poses[k], poses_prev[k], rot[k], rot_prev[k], nodes[i], node_normals[i])
+        gap, u = far_pair(f, bary[k, i], poses[k], poses_prev[k], rot[k], rot_prev[k], nodes[i], node_normals[i])
         write_far(
             k, i, gap, u, penetration, pressure, contact_fraction, normal_force, friction_force, slip,
             generalized_force,

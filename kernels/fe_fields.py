@@ -22,7 +22,7 @@ Units: mm, N, rad. Launch over (increments, nodes).
 
 import warp as wp
 
-from .contact_fields import far_slip, generalized
+from .contact_fields import far_pair, generalized
 from .contact_funcs import P_FRICTION, P_SLIP, surface_point_local, tangential, vec6d
 from .contact_newton import FAR_FIELD
 
@@ -59,11 +59,7 @@ def fe_fields_local(
     x = nodes[i]
     n_in = node_normals[i]
     if f == FAR_FIELD or f == -1:
-        gap = wp.float64(1.0e3)
-        u = wp.vec3d()
-        if f == FAR_FIELD:
-            gap = bary[k, i][0]
-            u = far_slip(q, qp, rot[k], rot_prev[k], x, n_in)
+        gap, u = far_pair(f, bary[k, i], q, qp, rot[k], rot_prev[k], x, n_in)
         penetration[k, i] = -gap
         unit_force[k, i] = vec6d()
         femur_normal[k, i] = wp.vec3d()

@@ -6,17 +6,16 @@ The problem: the built-in implant at a coarse mesh (inlay 2.5 mm, 614 nodes; fem
 with the restraint springs acting everywhere (``study_config(dead_zones=False)``, as ``tests/test_diff.py``
 for the reasons given there), 20 increments, the Archard law.
 
-Which gradients are asserted. The finite-element forces are C1 in the penetrations (the onset rounded
-over ``contact_onset_mm / 501`` of interface penetration, ``warpwear.fe.lcp``): a node entering contact
-bends the force curve sharply, so on this coarse mesh a central difference is a secant over such bends
-unless its step is small. The dominant sensitivities converge at the steps used here (the axial-force
-and flexion scales and the largest flexion and IE samples: 0.01-0.06 % from the gradient at these steps
-and at 2.5x smaller ones). The weak ones need tiny steps and a solver tolerance 1000x tighter than the
-default to converge (``python studies/gradient_check.py --law archard --model fe --inlay-mm 2.5
---increments 40 --step-factor 0.01 --tolerance-factor 0.001``: the flexion offset 0.4 % from the
-gradient at h = 0.001 deg, the modulus 0.7 % at h = 0.1 MPa, the friction 1.2 % at h = 0.0005); the AP
-position (normalised sensitivity 0.17 % per mm, the difference of an explicit and an implicit part each
-500x larger) is still 13 % from the gradient at h = 0.001 mm: not asserted.
+Which gradients are asserted. The dominant sensitivities (the axial-force and flexion scales, the
+largest flexion and IE samples) agree with central differences within 0.06 % at the default solver
+tolerances (0.1 N, 2 N mm). The weak ones (the flexion offset, the AP position, the friction, the modulus:
+normalised sensitivities 0.0006 to 0.09, each the small difference of an explicit and an implicit part
+up to 500x larger) move with the residual the solution is left with: at the default tolerances the
+gradient of the AP position was 34 % from the difference and the modulus 4.6 %, at tolerances 1000x
+tighter both agree within 0.8 %. The problem here is solved that tightly (a few seconds more), and all
+eight are asserted at 2 % (they agree within 0.75 %). ``python studies/gradient_check.py --law archard
+--model fe --inlay-mm 2.5 --increments 40 --step-factor 0.01 --tolerance-factor 0.001`` shows the same
+at 40 increments, at h and h/4 (0.0-1.2 %).
 """
 
 from __future__ import annotations
@@ -40,6 +39,8 @@ def _config(model="fe"):
         loading=dataclasses.replace(cfg.loading, increments=20),
         contact=cfg.contact.replace(model=model),
         wear=dataclasses.replace(cfg.wear, law="archard"),
+        # the weak sensitivities move with the solution's residual: solved 1000x tighter than the default
+        solver=dataclasses.replace(cfg.solver, tol_force_N=1e-4, tol_moment_Nmm=2e-3),
     )
 
 
@@ -170,6 +171,10 @@ def test_jax_residual_derivative_is_the_warp_fe_tangent(fe):
         (("scale", "flexion_deg"), 0.0025, None),
         (("samples", "flexion_deg"), 0.05, "max"),
         (("samples", "ie"), 0.0025, "max"),
+        (("offset", "flexion_deg"), 0.001, None),
+        (("position", "ap_mm"), 0.001, None),
+        (("model", "friction"), 4e-5, None),
+        (("model", "modulus_MPa"), 0.1, None),
     ],
 )
 def test_fe_gradient_matches_central_differences(fe, path, h, index):
