@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Every benchmark of studies/ on one CUDA device, each under its own time limit, its log under $OUT (or
 # ./gpu-bench). Usage: bash studies/run_gpu_benchmarks.sh [DEVICE] [NAME ...] (default: all of wear contact
-# batch jax fe sensitivity diagnose). Prints the figures as it goes.
+# batch jax fe sensitivity diagnose; fe-run adds the 5-Mc FE and EF runs, whose FE contact is solved on the
+# host). Prints the figures as it goes.
 set -u
 dev=${1:-cuda:0}
 shift || true
@@ -25,7 +26,8 @@ for name in $names; do
         contact) bench contact 90 python studies/bench_contact.py --device "$dev" --no-numpy ;;
         batch) bench batch 220 python studies/bench_batch.py --device "$dev" --runs 1000 ;;
         jax) bench jax 60 python studies/bench_jax.py --device "$dev" ;;
-        fe) bench fe 150 python studies/bench_fe.py --device "$dev" ;;
+        fe) bench fe 200 python studies/bench_fe.py --device "$dev" --no-run ;;  # set-up and cycles
+        fe-run) bench fe-run 590 python studies/bench_fe.py --device "$dev" ;;  # with the 5-Mc runs (~16 min on CPU)
         sensitivity) bench sensitivity 90 python studies/bench_sensitivity.py --device "$dev" ;;
         diagnose) bench diagnose 200 python studies/bench_diagnose.py --device "$dev" ;;
         *) echo "unknown benchmark $name" ;;
