@@ -188,13 +188,16 @@ def test_fe_gradient_matches_central_differences(fe, path, h, index):
 
 
 def test_fe_creep_and_diagnosis_say_they_need_the_foundation(fe):
-    """The creep of the finite-element inlay is not differentiated: the wear-step gradients and the
-    diagnosis say so and name the model to use."""
+    """The creep of the finite-element inlay is not differentiated: the wear-step gradients (before any
+    run) and the diagnosis say so and name the model or option to use."""
     from warpwear.diagnose.model import TestModel
     from warpwear.errors import ConfigError
+    from warpwear.jobs.sensitivity import sensitivity
 
     out = fe.prob.cycle(fe.theta)
     with pytest.raises(ConfigError, match='model = "ef"'):
         fe.prob.creep_increment(fe.theta, out["mean_pressure_MPa"], out["thickness_mm"], 0.0, 1.0)
+    with pytest.raises(ConfigError, match="--cycle-only"):
+        sensitivity(_config(), wear_loop=True, progress=False)
     with pytest.raises(ConfigError, match='model = "ef"'):
         TestModel(_config(), test_cycles=1e6, weigh_cycles=[0.0, 1e6], frequency_Hz=1.0)

@@ -34,6 +34,7 @@ from pathlib import Path
 import numpy as np
 
 from ..config import Config
+from ..errors import ConfigError
 
 __all__ = [
     "SensitivityResult",
@@ -190,6 +191,11 @@ def sensitivity(
 
     report = _Progress(progress)
     config = config or Config.default()
+    if wear_loop and (problem.config if problem is not None else config).contact.model != "ef":
+        raise ConfigError(
+            '[contact] model = "fe": the gradient through the wear steps needs the creep differentiated, which '
+            'the finite-element inlay\'s is not; use --cycle-only (the wear of one cycle) or model = "ef"'
+        )
     with report.stage("building the differentiable cycle"):
         prob = problem or CycleProblem(config, device=device)
         theta = prob.default_parameters()
