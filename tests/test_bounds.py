@@ -45,7 +45,9 @@ def test_outside_the_bounds_a_user_implant_is_warned_not_refused(tmp_path, caplo
     cfg = cfg.replace(contact=dataclasses.replace(cfg.contact, friction_coefficient=0.08))
     with caplog.at_level(logging.WARNING, logger="warpwear"):
         setup(cfg)
-    assert any("friction_coefficient = 0.08" in r.message and "a user implant" in r.message for r in caplog.records)
+    assert any(
+        "friction_coefficient = 0.08" in r.message and "a user implant" in r.message for r in caplog.records
+    )
 
 
 @pytest.mark.slow

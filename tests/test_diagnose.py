@@ -119,7 +119,9 @@ def test_bench_motion_is_named_by_measured_kinematics(cache, generator):
 
     rng = np.random.default_rng(SEED + 5)
     others = [str(c) for c in rng.choice(hideable_causes(), size=3, replace=False)]
-    row = _trial(BENCH_MOTION, int(rng.integers(1 << 30)), cache, generator, causes=["measured-kinematics", *others])
+    row = _trial(
+        BENCH_MOTION, int(rng.integers(1 << 30)), cache, generator, causes=["measured-kinematics", *others]
+    )
     assert row["named_causes"] == ["measured-kinematics"], row["verdict"]
     assert row["held_out_gain"]
 

@@ -53,7 +53,9 @@ def case(tmp_path_factory):
 
 #: lines of report.html that show a time or a size that depends on one: the run time and creation time, the
 #: rows of the wear-step table (their last cell is the step's seconds) and of the file table (sizes)
-_TIMED = re.compile(rb"runtime_s|created_utc|seconds|^<tr><td class=\"num\">|^<tr><td>[^<]+\.[a-z]+</td><td class=\"num\">")
+_TIMED = re.compile(
+    rb"runtime_s|created_utc|seconds|^<tr><td class=\"num\">|^<tr><td>[^<]+\.[a-z]+</td><td class=\"num\">"
+)
 
 
 def _normalised(folder: Path) -> dict[str, bytes]:
