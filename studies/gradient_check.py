@@ -42,7 +42,7 @@ CASES = [
 ]
 
 
-def main(argv=None) -> list[dict]:
+def _arguments(argv):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--law", default="cs-cp", choices=["cs-cp", "archard", "contact-area"])
     ap.add_argument(
@@ -65,11 +65,10 @@ def main(argv=None) -> list[dict]:
         "--tolerance-factor", type=float, default=1.0, help="multiplies the solver's force and moment tolerances"
     )
     ap.add_argument("--only", nargs="*", default=None, help="parameters to check (group/name)")
-    args = ap.parse_args(argv)
+    return ap.parse_args(argv)
 
-    import jax
 
-    from warpwear.diff import CycleProblem
+def _config(args):
     from warpwear.jobs.sensitivity import study_config
 
     cfg = study_config(smoke=args.smoke, dead_zones=args.dead_zones == "iso")
@@ -81,10 +80,25 @@ def main(argv=None) -> list[dict]:
     if args.increments:
         cfg = cfg.replace(loading=dataclasses.replace(cfg.loading, increments=args.increments))
     sp, t = cfg.solver, args.tolerance_factor
-    cfg = cfg.replace(
+    return cfg.replace(
         solver=dataclasses.replace(sp, tol_force_N=sp.tol_force_N * t, tol_moment_Nmm=sp.tol_moment_Nmm * t)
     )
-    prob = CycleProblem(cfg)
+
+
+def _cases(args):
+    smoke = {"scale/flexion_deg", "scale/axial_force_N", "phase_pct/flexion_deg", "model/wear_scale"}
+    if args.only:
+        return [c for c in CASES if "/".join(c[0]) in args.only]
+    return [c for c in CASES if "/".join(c[0]) in smoke] if args.smoke else CASES
+
+
+def main(argv=None) -> list[dict]:
+    args = _arguments(argv)
+    import jax
+
+    from warpwear.diff import CycleProblem
+
+    prob = CycleProblem(_config(args))
     theta = prob.default_parameters()
     value, grad = jax.value_and_grad(lambda t: prob.cycle(t)["volume_mm3"])(theta)
     value = float(value)
@@ -102,31 +116,17 @@ def main(argv=None) -> list[dict]:
         return t
 
     rows = []
-    smoke = {"scale/flexion_deg", "scale/axial_force_N", "phase_pct/flexion_deg", "model/wear_scale"}
-    cases = [c for c in CASES if "/".join(c[0]) in smoke] if args.smoke else CASES
-    if args.only:
-        cases = [c for c in CASES if "/".join(c[0]) in args.only]
-    for path, h in cases:
+    for path, h0 in _cases(args):
         if path[1] not in theta[path[0]]:
             continue
-        h = h * args.step_factor
+        h = h0 * args.step_factor
         x0 = theta[path[0]][path[1]]
         ad = float(grad[path[0]][path[1]])
         fds = [(float(f(moved(path, x0 + s))) - float(f(moved(path, x0 - s)))) / (2 * s) for s in (h, h / 4)]
         rel = [abs(ad - d) / abs(d) if d else float("inf") for d in fds]
         el = ad * (float(x0) if float(x0) else 1.0) / value
-        rows.append(
-            {
-                "parameter": "/".join(path),
-                "h": h,
-                "gradient": ad,
-                "fd_h": fds[0],
-                "fd_h4": fds[1],
-                "rel_h": rel[0],
-                "rel_h4": rel[1],
-                "normalised": el,
-            }
-        )
+        keys = ("gradient", "fd_h", "fd_h4", "rel_h", "rel_h4", "normalised")
+        rows.append({"parameter": "/".join(path), "h": h} | dict(zip(keys, (ad, *fds, *rel, el), strict=True)))
         print(
             f"{path[0]:10s} {path[1]:14s} grad {ad: .4e}  fd(h={h:g}) {fds[0]: .4e} ({rel[0]:.3f})  "
             f"fd(h/4) {fds[1]: .4e} ({rel[1]:.3f})  dW/dp p/W {el: .3g}",
