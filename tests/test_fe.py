@@ -152,6 +152,36 @@ def test_contact_solution_is_the_quadratic_programmes_and_smooth():
     assert np.all(hi[~A] == 0) and np.all(lo[~A] == 0)
 
 
+def test_banded_contact_solution_is_the_full_one():
+    """Solved on the nodes within a band of contact and checked on the rest, the contact problem gives the
+    full solve's forces, active set and deflections, also where a node outside the band is pulled into
+    contact by its neighbours (negative coupling: a bulge) and the solve falls back to every node."""
+    from warpwear.fe.lcp import solve_banded
+
+    rng = np.random.default_rng(SEED)
+    n = 40
+    X = rng.standard_normal((n, n))
+    C = X @ X.T / n + np.eye(n)
+    g = rng.standard_normal(n)
+
+    def flex(rows, cols):
+        return C[np.ix_(rows, cols)]
+
+    full = solve_contact(flex, g, np.diag(C), 1e-3, tol_mm=1e-12)
+    for band in (0.0, 0.5, 100.0):
+        b = solve_banded(flex, g, np.diag(C), 1e-3, band_mm=band, tol_mm=1e-12)
+        assert np.array_equal(b.active, full.active)
+        assert np.allclose(b.force_N, full.force_N, atol=1e-9)
+        assert np.allclose(b.deflection_mm, full.deflection_mm, atol=1e-9)
+        A = np.flatnonzero(full.active)
+        assert np.allclose(cho_solve(b.factor, np.eye(len(A))), cho_solve(full.factor, np.eye(len(A))), atol=1e-9)
+    # the fallback was needed: a node in contact whose rigid penetration is negative (outside a band of 0)
+    assert np.any(full.active & (g < 0.0))
+    # no node in reach: nothing in contact, no factor
+    none = solve_banded(flex, -1.0 - np.abs(g), np.diag(C), 1e-3, band_mm=0.5)
+    assert not none.active.any() and none.factor is None and np.all(none.force_N == 0)
+
+
 def test_hertz_contact_radius_and_peak_pressure():
     """Rigid sphere on a thick block: a and p0 within 3 % of Hertz at a/4 elements.
 

@@ -71,21 +71,28 @@ class FEContactLayer:
         contact parameter array): the nodal forces ``f`` (K, N) [N], the deflections ``u = S f`` [mm] of the
         nodes near the femur (a projected foot point) and the overlap ``S_jj f_j`` [mm] of every node (its
         own flexibility times its force; neither depends on the modulus)."""
-        from ..fe.lcp import solve_contact
+        from ..fe.lcp import solve_banded
 
         g, face = np.asarray(g, dtype=float), np.asarray(face)
         K, N = g.shape
         S = self.model.elastic.flexibility
         diag = self.model._diag
         onset, tol = self.model.params.contact_onset_mm, self.model.fe.lcp_tolerance_mm
+        band = self.model.fe.contact_band_mm
         F, U = np.zeros((K, N)), np.zeros((K, N))
         kept = []
         for k in range(K):
             near = np.flatnonzero((face[k] != int(FAR_FIELD)) & (face[k] != -1))
             prev = self._warm.get(k)
             start = prev[near] if prev is not None else None
-            sol = solve_contact(
-                lambda r, c, near=near: S(near[r], near[c]), g[k, near], diag[near], onset, start, tol_mm=tol
+            sol = solve_banded(
+                lambda r, c, near=near: S(near[r], near[c]),
+                g[k, near],
+                diag[near],
+                onset,
+                start,
+                band_mm=band,
+                tol_mm=tol,
             )
             F[k, near] = sol.force_N
             U[k, near] = sol.deflection_mm

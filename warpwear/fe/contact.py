@@ -9,7 +9,7 @@ Per increment, with the femoral pose ``q``:
 2. on the nodes within the search radius of the femur, the complementarity problem
    ``f >= 0, S f - g >= 0, f (S f - g) = 0`` with the onset of contact rounded over
    ``contact_onset_mm`` as the foundation's (``warpwear.fe.lcp``, warm-started from the increment's
-   previous forces) gives the nodal normal forces, with ``S`` the flexibility of the whole inlay condensed
+   previous forces, solved on the nodes within ``contact_band_mm`` of contact and checked on the rest) gives the nodal normal forces, with ``S`` the flexibility of the whole inlay condensed
    to the articulating nodes once per mesh (``warpwear.fe.elastic``); the pressure of a node is its force
    over its nodal area;
 3. ``Q = sum_i f_i b_i``; its tangent ``D = dQ/dq`` is ``sum_i f_i db_i/dq`` at fixed forces (the
@@ -36,7 +36,7 @@ from scipy.linalg import cho_solve
 from ..contact.model import ContactEvaluation, ContactFields, ContactParams, ElasticFoundation
 from ..geometry.surface import FemurSurface, InlaySurface
 from .elastic import ElasticInlay
-from .lcp import solve_contact
+from .lcp import solve_banded
 from .mesh import back_points, extrude_columns, tray_normal
 from .params import FEParams
 
@@ -237,12 +237,13 @@ class FiniteElementInlay(ElasticFoundation):
         if len(near) == 0:
             return force, None
         prev = self._active.get(k)
-        sol = solve_contact(
+        sol = solve_banded(
             lambda rows, cols: self.flexibility(near[rows], near[cols]),
             g[near],
             self._self_flexibility[near],
             self.params.contact_onset_mm,
             prev[near] if prev is not None else None,
+            band_mm=self.fe.contact_band_mm,
             tol_mm=self.fe.lcp_tolerance_mm,
         )
         force[near] = sol.force_N

@@ -24,6 +24,11 @@ the symmetric form above, warm-started from the previous solution of the increme
 in a semismooth Newton method (Hintermueller, Ito & Kunisch, SIAM J Optim 13, 2002), halved should the
 active set keep changing.
 
+:func:`solve_banded` solves the same problem on the nodes whose rigid penetration exceeds ``-band``
+and checks the others (each must stay clear: ``g <= S f``), solving again on all of them where one does
+not: the same solution, while the solve on a near set five to ten times larger than the contact spent most
+of its time on deflections of nodes far from it.
+
 Units: mm, N.
 """
 
@@ -35,10 +40,13 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.linalg import LinAlgError, cho_factor, cho_solve
 
-__all__ = ["ContactSolution", "solve_contact", "INTERFACE_FRACTION"]
+__all__ = ["ContactSolution", "solve_contact", "solve_banded", "INTERFACE_FRACTION"]
 
 #: Flexibility of the contact interface as a fraction of a node's own flexibility (see the docstring).
 INTERFACE_FRACTION = 1e-3
+
+#: Largest band of nodes whose flexibility :func:`solve_banded` gathers into one block (16 MB).
+_LOCAL_BLOCK = 1400
 
 
 @dataclass
@@ -63,8 +71,30 @@ def _ramp(x: np.ndarray, delta: float) -> tuple[np.ndarray, np.ndarray]:
     return rho, xc / delta
 
 
+def _operators(flexibility, n: int):
+    """``times(rows, cols, v) = S[rows][:, cols] @ v`` (``rows`` None: every node) and ``block(A) = S_AA``
+    from a gather ``flexibility(rows, cols)`` or from the dense (n, n) matrix itself, where a product is one
+    matrix-vector product with ``v`` scattered into a zero vector rather than a gather of columns."""
+    if isinstance(flexibility, np.ndarray):
+        S = flexibility
+
+        def times(rows, cols, v):
+            z = np.zeros(n)
+            z[cols] = v
+            out = S @ z
+            return out if rows is None else out[rows]
+
+        return times, lambda A: S[np.ix_(A, A)]
+    every = np.arange(n)
+
+    def times(rows, cols, v):
+        return flexibility(every if rows is None else rows, cols) @ v
+
+    return times, lambda A: flexibility(A, A)
+
+
 def solve_contact(
-    flexibility: Callable[[np.ndarray, np.ndarray], np.ndarray],
+    flexibility: Callable[[np.ndarray, np.ndarray], np.ndarray] | np.ndarray,
     g: np.ndarray,
     self_flexibility: np.ndarray,
     onset_mm: float,
@@ -75,18 +105,18 @@ def solve_contact(
 ) -> ContactSolution:
     """Forces of the ``n`` nodes with rigid penetrations ``g`` (n,) [mm] (module docstring).
 
-    ``flexibility(rows, cols)`` gives ``S[rows][:, cols]`` [mm/N] of these nodes, ``self_flexibility`` (n,)
-    its diagonal; ``f0`` (n,) a previous solution to start from. Converged when ``|f / k - rho(x)|`` is
+    ``flexibility(rows, cols)`` gives ``S[rows][:, cols]`` [mm/N] of these nodes (or ``flexibility`` is the
+    dense (n, n) ``S``), ``self_flexibility`` (n,) its diagonal; ``f0`` (n,) a previous solution to start from. Converged when ``|f / k - rho(x)|`` is
     below ``tol_mm`` at every node (a penetration error) [mm]."""
     n = len(g)
     k = 1.0 / (INTERFACE_FRACTION * np.asarray(self_flexibility))
     delta = onset_mm / (1.0 + 0.5 / INTERFACE_FRACTION)
-    every = np.arange(n)
+    times, block = _operators(flexibility, n)
     f = np.zeros(n) if f0 is None else np.where(np.asarray(f0) > 0, f0, 0.0)
 
     def state(f):
         P = np.flatnonzero(f)
-        u = flexibility(every, P) @ f[P] if len(P) else np.zeros(n)
+        u = times(None, P, f[P]) if len(P) else np.zeros(n)
         rho, drho = _ramp(g - u, delta)
         return u, drho, f / k - rho  # residual in mm
 
@@ -104,9 +134,9 @@ def solve_contact(
             Dinv = 1.0 / (k[A] * drho[A])
             rhs = -r[A] * k[A] * Dinv
             if len(leave):
-                rhs -= flexibility(A, leave) @ step[leave]
+                rhs -= times(A, leave, step[leave])
             try:
-                H = cho_factor(flexibility(A, A) + np.diag(Dinv), lower=True, check_finite=False)
+                H = cho_factor(block(A) + np.diag(Dinv), lower=True, check_finite=False)
             except LinAlgError:
                 break
             step[A] = cho_solve(H, rhs, check_finite=False)
@@ -120,5 +150,63 @@ def solve_contact(
     factor = None
     if len(A):
         Dinv = 1.0 / (k[A] * np.maximum(drho[A], 1e-300))
-        factor = cho_factor(flexibility(A, A) + np.diag(Dinv), lower=True, check_finite=False)
+        factor = cho_factor(block(A) + np.diag(Dinv), lower=True, check_finite=False)
     return ContactSolution(force_N=f, active=active, deflection_mm=u, factor=factor, iterations=iterations)
+
+
+def solve_banded(
+    flexibility: Callable[[np.ndarray, np.ndarray], np.ndarray],
+    g: np.ndarray,
+    self_flexibility: np.ndarray,
+    onset_mm: float,
+    f0: np.ndarray | None = None,
+    *,
+    band_mm: float,
+    tol_mm: float = 1e-9,
+    max_iter: int = 60,
+) -> ContactSolution:
+    """:func:`solve_contact` of the ``n`` nodes, solved on those with ``g > -band_mm`` and checked on the
+    rest (module docstring): the forces, active set and deflections of all ``n`` nodes, the factor of the
+    nodes in contact (in their order among the ``n``)."""
+    g = np.asarray(g, dtype=float)
+    n = len(g)
+    band = np.flatnonzero(g > -band_mm)
+    if len(band) == n:
+        return solve_contact(flexibility, g, self_flexibility, onset_mm, f0, tol_mm=tol_mm, max_iter=max_iter)
+    rest = np.setdiff1d(np.arange(n), band, assume_unique=True)
+    start = None if f0 is None else np.asarray(f0)[band]
+    if len(band):
+        # the band's flexibility gathered once: the Newton iterations read it again and again, and a gather
+        # from the whole inlay's matrix costs about ten times one from this small block
+        local = np.asarray(flexibility(band, band)) if len(band) <= _LOCAL_BLOCK else None
+        sol = solve_contact(
+            local if local is not None else (lambda r, c: flexibility(band[r], band[c])),
+            g[band],
+            np.asarray(self_flexibility)[band],
+            onset_mm,
+            start,
+            tol_mm=tol_mm,
+            max_iter=max_iter,
+        )
+        A = band[sol.active]
+    else:
+        sol, A = None, band
+    deflection = np.zeros(n)
+    if sol is not None:
+        deflection[band] = sol.deflection_mm
+    if len(A):
+        deflection[rest] = flexibility(rest, A) @ sol.force_N[sol.active]
+    if np.any(g[rest] - deflection[rest] > 0.0):  # a node outside the band comes into contact: all of them
+        full0 = np.zeros(n)
+        if sol is not None:
+            full0[band] = sol.force_N
+        return solve_contact(flexibility, g, self_flexibility, onset_mm, full0, tol_mm=tol_mm, max_iter=max_iter)
+    force = np.zeros(n)
+    active = np.zeros(n, dtype=bool)
+    if sol is None:
+        return ContactSolution(force_N=force, active=active, deflection_mm=deflection, factor=None, iterations=0)
+    force[band] = sol.force_N
+    active[A] = True
+    return ContactSolution(
+        force_N=force, active=active, deflection_mm=deflection, factor=sol.factor, iterations=sol.iterations
+    )

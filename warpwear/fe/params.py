@@ -43,6 +43,12 @@ class FEParams:
     6.5 mm inlay), and a recomputation costs a factorisation."""
     lcp_tolerance_mm: float = 1e-8
     """Largest penetration error the contact solution leaves at a node [mm]."""
+    contact_band_mm: float = 0.05
+    """The contact problem of an increment is solved on the nodes whose rigid penetration exceeds minus
+    this [mm] (a node in contact has a positive one: the deflection under the femur is downward), then
+    checked on the others, which must stay clear (rigid penetration below their deflection); where one
+    does not, the problem is solved again on every node within the search radius. The same solution,
+    found on about a fifth of the nodes (``warpwear.fe.lcp.solve_banded``)."""
 
     def __post_init__(self):
         if not (isinstance(self.layers, int) and 1 <= self.layers <= 40):
@@ -53,6 +59,7 @@ class FEParams:
             "layer_growth": (1.0, 3.0),
             "recompute_depth_mm": (1e-6, 10.0),
             "lcp_tolerance_mm": (1e-12, 1e-3),
+            "contact_band_mm": (0.0, 100.0),
         }.items():
             v = getattr(self, name)
             if not (np.isfinite(v) and lo <= v <= hi):
