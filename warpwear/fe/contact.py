@@ -375,6 +375,34 @@ class FiniteElementInlay(ElasticFoundation):
 
     # -- fields --------------------------------------------------------------------------------------
 
+    def _pair_fields(self, force, pen, normal, slip, bdir):
+        """Contact fraction (K, N), normal and friction forces on the inlay (K, N, 3) [N] and generalised
+        forces (K, N, 6) from the nodal forces, deformed overlaps, femoral normals, sliding and force
+        directions of every pair, computed on the pairs within reach (the fraction) and in contact (the
+        forces) only: elsewhere they are zero."""
+        K, N = force.shape
+        frac = np.zeros((K, N))
+        k, i = np.nonzero(pen > -1.0e3)
+        # the contact fraction of the nodal cell as the elastic foundation's (a straight contact edge
+        # across a square cell of side sqrt(A), the overlap changing at the rate of its tangential gradient)
+        n_in = self.inlay.normals[i]
+        nrm = normal[k, i]
+        tg = nrm - (nrm * n_in).sum(axis=1, keepdims=True) * n_in
+        rate = np.linalg.norm(tg, axis=1) * np.sqrt(self.inlay.areas[i])
+        p = pen[k, i]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            frac[k, i] = np.where(rate > 1e-12, np.clip(0.5 + p / rate, 0.0, 1.0), (p > 0).astype(float))
+        fn, ff, gen = np.zeros((K, N, 3)), np.zeros((K, N, 3)), np.zeros((K, N, 6))
+        k, i = np.nonzero(force > 0)
+        f = force[k, i]
+        fn[k, i] = f[:, None] * normal[k, i]
+        # regularised Coulomb friction on the inlay along the sliding, as the kernels' (mu f / m) u
+        eps = self.params.friction_transition_velocity_mm_per_s * self.time_step_s
+        u = slip[k, i]
+        ff[k, i] = (self.params.friction_coefficient * f / np.sqrt((u * u).sum(axis=1) + eps * eps))[:, None] * u
+        gen[k, i] = f[:, None] * bdir[k, i]
+        return frac, fn, ff, gen
+
     def fields(self, poses: np.ndarray, poses_prev: np.ndarray, *, run: int = 0) -> ContactFields:
         """Per-node fields at ``poses`` (K, 6): the finite-element pressure and contact fraction, the
         forces, sliding and generalised forces as the elastic foundation reports them (one run)."""
@@ -391,19 +419,7 @@ class FiniteElementInlay(ElasticFoundation):
         normal = fb["normal"].numpy()
         slip = fb["slip"].numpy()
         pen = self._last["overlap"]
-        # the contact fraction of the nodal cell as the elastic foundation's (a straight contact edge
-        # across a square cell of side sqrt(A), the overlap changing at the rate of its tangential gradient)
-        n_in = self.inlay.normals[None]
-        tg = normal - (normal * n_in).sum(axis=2, keepdims=True) * n_in
-        rate = np.linalg.norm(tg, axis=2) * np.sqrt(self.inlay.areas)[None]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            frac = np.where(rate > 1e-12, np.clip(0.5 + pen / rate, 0.0, 1.0), (pen > 0).astype(float))
-        fn = force[..., None] * normal
-        # regularised Coulomb friction on the inlay along the sliding, as the kernels' (mu f / m) u
-        eps = self.params.friction_transition_velocity_mm_per_s * self.time_step_s
-        ff = (self.params.friction_coefficient * force / np.sqrt((slip * slip).sum(axis=2) + eps * eps))[..., None]
-        ff = ff * slip
-        gen = force[..., None] * fb["b"].numpy()
+        frac, fn, ff, gen = self._pair_fields(force, pen, normal, slip, fb["b"].numpy())
         face, bary = self.foot_points(poses)
         d = self.device
 
