@@ -116,6 +116,16 @@ def test_confined_compression_and_uniaxial_creep(volumetric):
     assert np.allclose(creep.strain(t, 1.0) * c, creep.strain(t, p) * h, rtol=1e-9)
 
 
+def _random_contact_problem(n: int):
+    """A random SPD flexibility C (n, n) with couplings of both signs, rigid penetrations g of both signs,
+    the gather ``flex(rows, cols)`` of C, and the generator that drew them (seeded by SEED)."""
+    rng = np.random.default_rng(SEED)
+    X = rng.standard_normal((n, n))
+    C = X @ X.T / n + np.eye(n)
+    g = rng.standard_normal(n)
+    return rng, C, g, lambda rows, cols: C[np.ix_(rows, cols)]
+
+
 def test_contact_solution_is_the_quadratic_programmes_and_smooth():
     """The contact forces with the rounded onset tend to the exact contact problem's (NNLS on the
     quadratic programme) as the onset width falls, from a cold or a warm start; df/dg of the factor is
@@ -124,15 +134,8 @@ def test_contact_solution_is_the_quadratic_programmes_and_smooth():
 
     from warpwear.fe.lcp import INTERFACE_FRACTION
 
-    rng = np.random.default_rng(SEED)
-    n = 30
-    X = rng.standard_normal((n, n))
-    C = X @ X.T / n + np.eye(n)
-    g = rng.standard_normal(n)
-
-    def flex(rows, cols):
-        return C[np.ix_(rows, cols)]
-
+    rng, C, g, flex = _random_contact_problem(30)
+    n = len(g)
     Lc = np.linalg.cholesky(C)
     exact, _ = nnls(Lc.T, np.linalg.solve(Lc, g))
     for onset in (1e-3, 1e-6):
@@ -158,15 +161,7 @@ def test_banded_contact_solution_is_the_full_one():
     contact by its neighbours (negative coupling: a bulge) and the solve falls back to every node."""
     from warpwear.fe.lcp import solve_banded
 
-    rng = np.random.default_rng(SEED)
-    n = 40
-    X = rng.standard_normal((n, n))
-    C = X @ X.T / n + np.eye(n)
-    g = rng.standard_normal(n)
-
-    def flex(rows, cols):
-        return C[np.ix_(rows, cols)]
-
+    _, C, g, flex = _random_contact_problem(40)
     full = solve_contact(flex, g, np.diag(C), 1e-3, tol_mm=1e-12)
     for band in (0.0, 0.5, 100.0):
         b = solve_banded(flex, g, np.diag(C), 1e-3, band_mm=band, tol_mm=1e-12)
