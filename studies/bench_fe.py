@@ -7,7 +7,7 @@ builds its own model and rebuilds the compliance as the surface wears), for ``[c
 and ``"fe"``, and the FE/EF ratios of the warm cycle and of the run (goal: 10). Kernels are compiled by
 a short coarse run first.
 
-    python studies/bench_fe.py [--device cuda:0] [--cycles 5e6] [--smoke]
+    python studies/bench_fe.py [--device cuda:0] [--cycles 5e6] [--recompute-depth MM] [--smoke]
 """
 
 from __future__ import annotations
@@ -41,9 +41,10 @@ def main(argv: list[str] | None = None) -> dict:
     ap.add_argument("--cycles", type=float, default=5e6)
     ap.add_argument("--layers", type=int, default=FEParams().layers)
     ap.add_argument("--no-run", action="store_true", help="set-up and contact cycles only, no wear run")
+    ap.add_argument("--recompute-depth", type=float, default=None, help="[contact.fe] recompute_depth_mm")
     ap.add_argument("--smoke", action="store_true", help="coarse meshes, 50 increments, 0.1 million cycles")
     args = ap.parse_args(argv)
-    cfgs = configs(args.smoke, args.cycles, args.layers, args.device)
+    cfgs = configs(args.smoke, args.cycles, args.layers, args.device, args.recompute_depth)
     implant = build_implant(cfgs["ef"].implant)
     bc = boundary_conditions(cfgs["ef"].loading)
     out = {}

@@ -4,7 +4,7 @@ Under ISO 14243-1 force control, on the same meshes: one contact cycle (peak pre
 area, AP and IE ranges, medial load share) and the wear and creep run (wear rate, wear and creep volume,
 deepest creep, wear steps, run time), ``[contact] model = "ef"`` against ``"fe"``.
 
-    python studies/fe_vs_ef.py [--smoke] [--device cuda:0] [--cycles 5e6] [--layers 4]
+    python studies/fe_vs_ef.py [--smoke] [--device cuda:0] [--cycles 5e6] [--layers 4] [--recompute-depth MM]
 """
 
 from __future__ import annotations
@@ -20,11 +20,21 @@ from warpwear.contact.cycle import solve_contact_cycle
 from warpwear.fe.params import FEParams
 
 CYCLE_KEYS = ("peak_pressure_MPa", "max_contact_area_mm2", "ap_range_mm", "ie_range_deg")
-WEAR_KEYS = ("wear_rate_mm3_per_Mc", "wear_volume_mm3", "creep_volume_mm3", "max_creep_mm", "wear_steps")
+WEAR_KEYS = (
+    "wear_rate_mm3_per_Mc",
+    "wear_volume_mm3",
+    "creep_volume_mm3",
+    "max_wear_depth_mm",
+    "max_creep_mm",
+    "wear_steps",
+)
 
 
-def configs(smoke: bool, cycles: float, layers: int, device: str) -> dict[str, Config]:
-    """The elastic-foundation and finite-element configurations of the comparison."""
+def configs(
+    smoke: bool, cycles: float, layers: int, device: str, recompute_depth_mm: float | None = None
+) -> dict[str, Config]:
+    """The elastic-foundation and finite-element configurations of the comparison (``recompute_depth_mm``:
+    that of ``[contact.fe]``, default its default)."""
     cfg = Config.default().replace(device=device)
     cfg = cfg.replace(run=dataclasses.replace(cfg.run, cycles=cycles))
     if smoke:
@@ -33,7 +43,10 @@ def configs(smoke: bool, cycles: float, layers: int, device: str) -> dict[str, C
             loading=dataclasses.replace(cfg.loading, increments=50),
             run=dataclasses.replace(cfg.run, cycles=min(cycles, 1e5)),
         )
-    fe = cfg.contact.replace(model="fe", fe=FEParams(layers=3 if smoke else layers))
+    fe = FEParams(layers=3 if smoke else layers)
+    if recompute_depth_mm is not None:
+        fe = fe.replace(recompute_depth_mm=recompute_depth_mm)
+    fe = cfg.contact.replace(model="fe", fe=fe)
     return {"ef": cfg, "fe": cfg.replace(contact=fe)}
 
 
@@ -70,8 +83,9 @@ def main(argv: list[str] | None = None) -> dict:
     ap.add_argument("--cycles", type=float, default=5e6)
     ap.add_argument("--layers", type=int, default=FEParams().layers, help="prism layers of the FE inlay")
     ap.add_argument("--no-wear", action="store_true", help="the contact cycle only")
+    ap.add_argument("--recompute-depth", type=float, default=None, help="[contact.fe] recompute_depth_mm")
     args = ap.parse_args(argv)
-    cfgs = configs(args.smoke, args.cycles, args.layers, args.device)
+    cfgs = configs(args.smoke, args.cycles, args.layers, args.device, args.recompute_depth)
     out = compare(cfgs, wear=not args.no_wear)
     keys = [k for k in out["ef"] if k in out["fe"]]
     print(f"built-in implant, ISO 14243-1, {cfgs['ef'].loading.increments} increments, device {args.device}")

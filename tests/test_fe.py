@@ -161,7 +161,18 @@ def test_banded_contact_solution_is_the_full_one():
     contact by its neighbours (negative coupling: a bulge) and the solve falls back to every node."""
     from warpwear.fe.lcp import solve_banded
 
-    _, C, g, flex = _random_contact_problem(40)
+    _, C, g, _ = _random_contact_problem(40)
+    # a bulge by construction, whatever the draw: nodes 0 and 1 strongly coupled with the opposite sign (a
+    # positive semi-definite term keeps C positive definite), node 0 pressed in, node 1 clear by 0.3 mm;
+    # the force on node 0 lifts node 1 by about 2.5 mm, about seven times what the other nodes move it
+    v = np.zeros(len(g))
+    v[:2] = (1.0, -1.0)
+    C = C + 10.0 * np.outer(v, v)
+    g[:2] = (3.0, -0.3)
+
+    def flex(rows, cols):
+        return C[np.ix_(rows, cols)]
+
     full = solve_contact(flex, g, np.diag(C), 1e-3, tol_mm=1e-12)
     for band in (0.0, 0.5, 100.0):
         b = solve_banded(flex, g, np.diag(C), 1e-3, band_mm=band, tol_mm=1e-12)
@@ -171,7 +182,33 @@ def test_banded_contact_solution_is_the_full_one():
         A = np.flatnonzero(full.active)
         assert np.allclose(cho_solve(b.factor, np.eye(len(A))), cho_solve(full.factor, np.eye(len(A))), atol=1e-9)
     # the fallback was needed: a node in contact whose rigid penetration is negative (outside a band of 0)
-    assert np.any(full.active & (g < 0.0))
+    assert full.active[1] and g[1] < 0.0
+    # the check screened by the lower bound -lift sum(f) of the deflections: the same solution, the
+    # deflections of the screened nodes not computed (NaN); the bulging node still found (band 0)
+    lift = np.maximum((-C).max(axis=1), 0.0)
+    for band in (0.0, 0.5):
+        b = solve_banded(flex, g, np.diag(C), 1e-3, band_mm=band, tol_mm=1e-12, lift=lift, deflections=False)
+        assert np.array_equal(b.active, full.active)
+        assert np.allclose(b.force_N, full.force_N, atol=1e-9)
+        known = ~np.isnan(b.deflection_mm)
+        assert np.all(known[g > -band]) and np.allclose(
+            b.deflection_mm[known], full.deflection_mm[known], atol=1e-9
+        )
+    # far from contact (a rigid penetration below -lift sum(f)) nothing is gathered for the check
+    far = g.copy()
+    far[g < 0] -= 10.0 * lift.max() * full.force_N.sum() + 1.0
+    calls = []
+    b = solve_banded(
+        lambda r, c: calls.append((len(r), len(c))) or flex(r, c),
+        far,
+        np.diag(C),
+        1e-3,
+        band_mm=0.5,
+        tol_mm=1e-12,
+        lift=lift,
+        deflections=False,
+    )
+    assert all(r == c for r, c in calls) and np.isnan(b.deflection_mm[far < -0.5]).all()
     # no node in reach: nothing in contact, no factor
     none = solve_banded(flex, -1.0 - np.abs(g), np.diag(C), 1e-3, band_mm=0.5)
     assert not none.active.any() and none.factor is None and np.all(none.force_N == 0)

@@ -43,6 +43,13 @@ from .params import FEParams
 __all__ = ["FiniteElementInlay"]
 
 
+#: Cached flexibility blocks of the contact problems (``FiniteElementInlay._block``): at most this many
+#: bytes together (a few MB per increment at the default mesh), and a block at most this many times the
+#: nodes asked for.
+_BLOCK_BYTES = 1 << 30
+_BLOCK_GROWTH = 1.5
+
+
 @functools.cache
 def _blas():
     """The process's BLAS thread pools (looked up once: a lookup reads the loaded libraries)."""
@@ -75,6 +82,8 @@ class FiniteElementInlay(ElasticFoundation):
         self._back = back_points(inlay, inlay_mesh, self._tray, device)
         self._elastic = None
         self._fe_K = -1
+        self._blocks: dict[int, tuple] = {}
+        self._overlaps = False
         self.compliance_builds = 0
         super().__init__(femur, inlay, params, device)
 
@@ -98,9 +107,11 @@ class FiniteElementInlay(ElasticFoundation):
             moved = float(np.abs(np.asarray(inlay.points) - self._fe_points).max())
         if moved > self.fe.recompute_depth_mm:
             self._build_elastic(inlay)
-        self._active: dict[int, np.ndarray] = {}
+        self._active = {}
         # the contact solve's node set is the pairs the caches do not skip: a new surface starts afresh (as
         # every wear step did before the elastic foundation kept its caches), so a step repeats exactly
+        # (the warm starts of the last step's contact problems would save nothing: tried). The cached
+        # flexibility blocks stay (they hold the compliance, not a solution)
         self.reset()
 
     def _build_elastic(self, inlay: InlaySurface) -> None:
@@ -113,7 +124,12 @@ class FiniteElementInlay(ElasticFoundation):
         self._fe_normals = np.asarray(inlay.normals).copy()
         self._fe_areas = np.asarray(inlay.areas).copy()
         self._fe_modulus = p.elastic_modulus_MPa
-        self._diag = np.diag(self._elastic.flexibility()).copy()
+        S = self._elastic.flexibility()
+        self._diag = np.diag(S).copy()
+        # the largest upward deflection of each node under a unit force anywhere [mm/N] (>= 0): the lower
+        # bound of its deflection that clears most nodes outside the band without their deflections
+        self._lift = np.maximum((-S).max(axis=1), 0.0)
+        self._blocks = {}
         self.compliance_builds += 1
 
     def set_params(self, params: ContactParams, *, run: int | None = None) -> None:
@@ -139,6 +155,35 @@ class FiniteElementInlay(ElasticFoundation):
         S = self._elastic.flexibility(rows, cols)
         ratio = self._fe_modulus / self.params.elastic_modulus_MPa
         return S if ratio == 1.0 else S * ratio
+
+    def _block(self, k: int, nodes: np.ndarray) -> np.ndarray:
+        """``S[nodes][:, nodes]`` [mm/N] at the current modulus, for the contact problem of increment ``k``:
+        taken from the block this increment gathered last where that holds every node of ``nodes`` (the
+        band near the contact moves by a few nodes from one Newton iteration or wear step to the next,
+        and a gather from a block of a few hundred nodes costs a tenth of one from the whole inlay's
+        matrix), else gathered afresh for these nodes and those of the last block (within
+        ``_BLOCK_GROWTH`` times as many), and kept while the cached blocks stay within ``_BLOCK_BYTES``."""
+        ratio = self._fe_modulus / self.params.elastic_modulus_MPa
+        kept = self._blocks.get(k)
+        if kept is not None:
+            pos = kept[1][nodes]
+            if np.all(pos >= 0):
+                sub = kept[2][np.ix_(pos, pos)]
+                return sub if ratio == 1.0 else sub * ratio
+            union = np.union1d(kept[0], nodes)
+            nodes_new = union if len(union) <= _BLOCK_GROWTH * len(nodes) else np.sort(nodes)
+            self._blocks.pop(k)
+        else:
+            nodes_new = np.sort(nodes)
+        block = self._elastic.flexibility(nodes_new, nodes_new)
+        if block.nbytes + sum(b[2].nbytes for b in self._blocks.values()) <= _BLOCK_BYTES:
+            pos = np.full(self.inlay.node_count, -1, dtype=np.int64)
+            pos[nodes_new] = np.arange(len(nodes_new))
+            self._blocks[k] = (nodes_new, pos, block)
+            sub = block[np.ix_(pos[nodes], pos[nodes])]
+        else:
+            sub = self._elastic.flexibility(nodes, nodes)
+        return sub if ratio == 1.0 else sub * ratio
 
     def _fe_buffers(self, B: int) -> dict:
         import warp as wp
@@ -237,14 +282,23 @@ class FiniteElementInlay(ElasticFoundation):
         if len(near) == 0:
             return force, None
         prev = self._active.get(k)
+
+        def flexibility(rows, cols):  # the square block of the band from the increment's cached block
+            if len(rows) == len(cols) and np.array_equal(rows, cols):
+                return self._block(k, near[rows])
+            return self.flexibility(near[rows], near[cols])
+
+        ratio = self._fe_modulus / self.params.elastic_modulus_MPa
         sol = solve_banded(
-            lambda rows, cols: self.flexibility(near[rows], near[cols]),
+            flexibility,
             g[near],
             self._self_flexibility[near],
             self.params.contact_onset_mm,
             prev[near] if prev is not None else None,
             band_mm=self.fe.contact_band_mm,
             tol_mm=self.fe.lcp_tolerance_mm,
+            lift=self._lift[near] * ratio,
+            deflections=self._overlaps,
         )
         force[near] = sol.force_N
         self._active[k] = force  # the warm start of this increment's next solve
@@ -304,7 +358,8 @@ class FiniteElementInlay(ElasticFoundation):
             if lcp is None:
                 continue
             near, sol = lcp["near"], lcp["sol"]
-            self._last["overlap"][r] = self._overlap(g[r], f, near, sol)
+            if self._overlaps:
+                self._last["overlap"][r] = self._overlap(g[r], f, near, sol)
             on = np.zeros(N, dtype=bool)
             on[near[sol.active]] = True
             wn = np.zeros(N)
@@ -411,9 +466,14 @@ class FiniteElementInlay(ElasticFoundation):
         poses = np.asarray(poses, dtype=np.float64)
         poses_prev = np.asarray(poses_prev, dtype=np.float64)
         K = len(poses)
-        # forces and geometry of every pair, visited whatever the caches skip
+        # forces and geometry of every pair, visited whatever the caches skip, and the deformed overlaps
+        # (the deflections of every node near the femur, which the equilibrium's evaluations skip)
         self.reset()
-        self.evaluate(poses, poses_prev, jacobian=False)
+        self._overlaps = True
+        try:
+            self.evaluate(poses, poses_prev, jacobian=False)
+        finally:
+            self._overlaps = False
         fb = self._fe_buffers(K)
         force = self._last["force"]
         normal = fb["normal"].numpy()

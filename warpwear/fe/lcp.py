@@ -122,6 +122,7 @@ def solve_contact(
 
     u, drho, r = state(f)
     iterations = 0
+    last = None  # (A, D_A^-1, factor) of the last Newton step
     for iterations in range(1, max_iter + 1):  # noqa: B007 (the count is returned)
         err = float(np.abs(r).max()) if n else 0.0
         if err <= tol_mm:
@@ -139,6 +140,7 @@ def solve_contact(
                 H = cho_factor(block(A) + np.diag(Dinv), lower=True, check_finite=False)
             except LinAlgError:
                 break
+            last = (A, Dinv, H)
             step[A] = cho_solve(H, rhs, check_finite=False)
         # full steps (the active set settles in a few, as in a semismooth Newton method); damped ones
         # should a node keep switching between in and out of contact
@@ -150,7 +152,10 @@ def solve_contact(
     factor = None
     if len(A):
         Dinv = 1.0 / (k[A] * np.maximum(drho[A], 1e-300))
-        factor = cho_factor(block(A) + np.diag(Dinv), lower=True, check_finite=False)
+        if last is not None and np.array_equal(last[0], A) and np.array_equal(last[1], Dinv):
+            factor = last[2]  # the last step's matrix, to the bit (no node on the rounded onset moved)
+        else:
+            factor = cho_factor(block(A) + np.diag(Dinv), lower=True, check_finite=False)
     return ContactSolution(force_N=f, active=active, deflection_mm=u, factor=factor, iterations=iterations)
 
 
@@ -164,15 +169,24 @@ def solve_banded(
     band_mm: float,
     tol_mm: float = 1e-9,
     max_iter: int = 60,
+    lift: np.ndarray | None = None,
+    deflections: bool = True,
 ) -> ContactSolution:
     """:func:`solve_contact` of the ``n`` nodes, solved on those with ``g > -band_mm`` and checked on the
     rest (module docstring): the forces, active set and deflections of all ``n`` nodes, the factor of the
-    nodes in contact (in their order among the ``n``)."""
+    nodes in contact (in their order among the ``n``).
+
+    ``lift`` (n,) [mm/N]: the largest upward deflection of each node under a unit force at any node
+    (``max_j max(-S_ij, 0)``), which bounds its deflection under the forces ``f >= 0`` from below by
+    ``-lift_i sum(f)``; with it and ``deflections=False``, a node outside the band whose rigid penetration
+    stays below that bound is clear without its deflection being computed (it is NaN in the solution),
+    and only the others are checked."""
     g = np.asarray(g, dtype=float)
     n = len(g)
     band = np.flatnonzero(g > -band_mm)
-    if len(band) == n:
-        return solve_contact(flexibility, g, self_flexibility, onset_mm, f0, tol_mm=tol_mm, max_iter=max_iter)
+    if len(band) == n:  # (the caches of the pairs skip those far from contact: often every node is near)
+        local = np.asarray(flexibility(band, band)) if n <= _LOCAL_BLOCK else flexibility
+        return solve_contact(local, g, self_flexibility, onset_mm, f0, tol_mm=tol_mm, max_iter=max_iter)
     rest = np.setdiff1d(np.arange(n), band, assume_unique=True)
     start = None if f0 is None else np.asarray(f0)[band]
     if len(band):
@@ -194,9 +208,16 @@ def solve_banded(
     deflection = np.zeros(n)
     if sol is not None:
         deflection[band] = sol.deflection_mm
+    check = rest
     if len(A):
-        deflection[rest] = flexibility(rest, A) @ sol.force_N[sol.active]
-    if np.any(g[rest] - deflection[rest] > 0.0):  # a node outside the band comes into contact: all of them
+        f_A = sol.force_N[sol.active]
+        if lift is not None and not deflections:
+            # g - S f <= g + lift sum(f) <= 0: clear whatever the forces' distribution
+            check = rest[g[rest] + np.asarray(lift)[rest] * f_A.sum() > 0.0]
+            deflection[rest] = np.nan
+        if len(check):
+            deflection[check] = flexibility(check, A) @ f_A
+    if np.any(g[check] - deflection[check] > 0.0):  # a node outside the band comes into contact: all of them
         full0 = np.zeros(n)
         if sol is not None:
             full0[band] = sol.force_N

@@ -36,11 +36,15 @@ class FEParams:
     """Volumetric strain of the tetrahedra: ``"nodal"`` (averaged over the elements around each node,
     Bonet & Burton 1998, free of the volumetric locking of linear tetrahedra at nu = 0.46) or
     ``"element"`` (the plain constant-strain tetrahedron)."""
-    recompute_depth_mm: float = 0.1
+    recompute_depth_mm: float = 0.3
     """The compliance is recomputed when wear and creep have moved an articulating node this far since
     it was last computed [mm]: the worn surface enters every increment's gap at once, while the
-    compliance of a column changes by only about the depth over the thickness (1.5 % at 0.1 mm of a
-    6.5 mm inlay), and a recomputation costs a factorisation."""
+    compliance of a column changes by only about the depth over the thickness (4.6 % at 0.3 mm of a
+    6.5 mm inlay), and a recomputation costs a factorisation. Measured on the built-in implant under
+    ISO 14243-1, 5 MC (``python studies/fe_vs_ef.py --recompute-depth 0.1`` against the default; the
+    surface moved 0.234 mm): 0.3 mm (no recomputation) against 0.1 mm (two) gave a wear volume 0.15 %,
+    a creep volume 0.07 % and a deepest creep 0.09 % higher, the deepest wear the same to 5e-6 mm, for
+    about 90 s less on a 2-core CPU."""
     lcp_tolerance_mm: float = 1e-8
     """Largest penetration error the contact solution leaves at a node [mm]."""
     contact_band_mm: float = 0.05
