@@ -29,6 +29,9 @@ Units: mm, N, MPa, rad inside.
 from __future__ import annotations
 
 import functools
+import os
+import threading
+from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 from scipy.linalg import cho_solve
@@ -48,6 +51,10 @@ __all__ = ["FiniteElementInlay"]
 #: nodes asked for.
 _BLOCK_BYTES = 1 << 30
 _BLOCK_GROWTH = 1.5
+#: Threads that solve the increments' contact problems of an evaluation (``_solve_rows``), at least
+#: ``_ROWS_PER_THREAD`` increments each (the sequential start evaluates one increment at a time).
+_THREADS = min(8, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1)
+_ROWS_PER_THREAD = 8
 
 
 @functools.cache
@@ -83,6 +90,8 @@ class FiniteElementInlay(ElasticFoundation):
         self._elastic = None
         self._fe_K = -1
         self._blocks: dict[int, tuple] = {}
+        self._block_bytes = 0
+        self._blocks_lock = threading.Lock()
         self._overlaps = False
         self.compliance_builds = 0
         super().__init__(femur, inlay, params, device)
@@ -129,7 +138,7 @@ class FiniteElementInlay(ElasticFoundation):
         # the largest upward deflection of each node under a unit force anywhere [mm/N] (>= 0): the lower
         # bound of its deflection that clears most nodes outside the band without their deflections
         self._lift = np.maximum((-S).max(axis=1), 0.0)
-        self._blocks = {}
+        self._blocks, self._block_bytes = {}, 0
         self.compliance_builds += 1
 
     def set_params(self, params: ContactParams, *, run: int | None = None) -> None:
@@ -164,7 +173,7 @@ class FiniteElementInlay(ElasticFoundation):
         matrix), else gathered afresh for these nodes and those of the last block (within
         ``_BLOCK_GROWTH`` times as many), and kept while the cached blocks stay within ``_BLOCK_BYTES``."""
         ratio = self._fe_modulus / self.params.elastic_modulus_MPa
-        kept = self._blocks.get(k)
+        kept = self._blocks.get(k)  # (the increment's own entry: the threads of _solve_rows solve others)
         if kept is not None:
             pos = kept[1][nodes]
             if np.all(pos >= 0):
@@ -172,17 +181,19 @@ class FiniteElementInlay(ElasticFoundation):
                 return sub if ratio == 1.0 else sub * ratio
             union = np.union1d(kept[0], nodes)
             nodes_new = union if len(union) <= _BLOCK_GROWTH * len(nodes) else np.sort(nodes)
-            self._blocks.pop(k)
         else:
             nodes_new = np.sort(nodes)
         block = self._elastic.flexibility(nodes_new, nodes_new)
-        if block.nbytes + sum(b[2].nbytes for b in self._blocks.values()) <= _BLOCK_BYTES:
-            pos = np.full(self.inlay.node_count, -1, dtype=np.int64)
-            pos[nodes_new] = np.arange(len(nodes_new))
-            self._blocks[k] = (nodes_new, pos, block)
-            sub = block[np.ix_(pos[nodes], pos[nodes])]
-        else:
-            sub = self._elastic.flexibility(nodes, nodes)
+        with self._blocks_lock:
+            old = self._blocks.pop(k, None)
+            self._block_bytes -= 0 if old is None else old[2].nbytes
+            keep = self._block_bytes + block.nbytes <= _BLOCK_BYTES
+            if keep:
+                pos = np.full(self.inlay.node_count, -1, dtype=np.int64)
+                pos[nodes_new] = np.arange(len(nodes_new))
+                self._blocks[k] = (nodes_new, pos, block)
+                self._block_bytes += block.nbytes
+        sub = block[np.ix_(pos[nodes], pos[nodes])] if keep else self._elastic.flexibility(nodes, nodes)
         return sub if ratio == 1.0 else sub * ratio
 
     def _fe_buffers(self, B: int) -> dict:
@@ -351,12 +362,13 @@ class FiniteElementInlay(ElasticFoundation):
         tangent and the statistics, written into ``force``, ``Q``, ``Dc``, ``stats``."""
         N = self.inlay.node_count
         edge = self.inlay.edge_distance < self.params.edge_width_mm
-        for r in range(len(g)):
+
+        def one(r: int) -> None:  # an increment's problem touches only its own rows and caches
             f, lcp = self._solve_row(g[r], int(rows[r]))
             force[r] = f
             Q[r] = f @ bdir[r]
             if lcp is None:
-                continue
+                return
             near, sol = lcp["near"], lcp["sol"]
             if self._overlaps:
                 self._last["overlap"][r] = self._overlap(g[r], f, near, sol)
@@ -372,6 +384,16 @@ class FiniteElementInlay(ElasticFoundation):
                 A = near[sol.active]
                 df = cho_solve(sol.factor, phi_q[r, A], check_finite=False)
                 Dc[r] = -bdir[r, A].T @ df
+
+        # the increments' problems are independent: spread over the cores (the gathers and factorisations
+        # release the GIL; 1.5x on two cores), each solved as it would be alone, so the result is the same
+        threads = min(_THREADS, len(g) // _ROWS_PER_THREAD)
+        if threads > 1:
+            with ThreadPoolExecutor(threads, thread_name_prefix="fe-contact") as pool:
+                list(pool.map(one, range(len(g))))
+        else:
+            for r in range(len(g)):
+                one(r)
 
     def _overlap(self, g: np.ndarray, f: np.ndarray, near: np.ndarray, sol) -> np.ndarray:
         """Deformed overlap of every node [mm]: in contact, the node's own flexibility times its force
