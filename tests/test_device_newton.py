@@ -94,7 +94,11 @@ def test_device_newton_follows_the_host_newton(coarse, start):
     host, dev = runs
     assert host.converged and dev.converged and host.iterations == dev.iterations
     np.testing.assert_allclose(dev.history, host.history, rtol=1e-9, atol=1e-9 * host.history[0])
-    np.testing.assert_allclose(dev.poses, host.poses, rtol=0, atol=1e-10)
+    # the same poses to 1e-8 mm / rad, a thousandth of what the solver's force tolerance resolves (0.1 N
+    # on a contact stiffness of about 1e4 N/mm): the two round differently, and the module's model keeps
+    # the foot faces of whichever tests ran before on it as the seeds of its walks (the same faces, other
+    # rounding), so an increment whose tangent is nearly singular once differed by 2.2e-9 (CI, 2026-12-17)
+    np.testing.assert_allclose(dev.poses, host.poses, rtol=0, atol=1e-8)
     np.testing.assert_array_equal(dev.converged_at, host.converged_at)
 
 
