@@ -362,3 +362,26 @@ def test_batched_runs_take_the_fe_inlay_alone():
     alone = run_wear(fe).summary()["creep_volume_mm3"]
     assert fe_res.summary()["creep_volume_mm3"] == pytest.approx(alone, rel=1e-9)
     assert fe_res.summary()["creep_volume_mm3"] > 1.5 * ef_res.summary()["creep_volume_mm3"]
+
+
+def test_flexibility_blocks_serve_the_same_entries(monkeypatch):
+    """The blocks kept per increment give the entries of the whole flexibility: from the kept block where
+    it holds the nodes, grown to the union where it does not, gathered directly once over the budget."""
+    import warpwear.fe.blocks as fb
+
+    _, C, _, flex = _random_contact_problem(60)
+    calls = []
+
+    def gather(rows, cols):
+        calls.append(len(rows))
+        return flex(rows, cols)
+
+    blocks = fb.FlexibilityBlocks(gather, len(C))
+    a, b, c = np.arange(10, 30), np.arange(15, 35), np.arange(16, 33)
+    for k, nodes in ((0, a), (0, b), (0, c), (1, a)):
+        assert np.array_equal(blocks(k, nodes), C[np.ix_(nodes, nodes)])
+    # increment 0 gathered a, then the union of a and b (25 nodes), then served c from it; 1 gathered a
+    assert calls == [20, 25, 20] and blocks.nbytes == (25**2 + 20**2) * 8
+    monkeypatch.setattr(fb, "BLOCK_BYTES", 0)
+    small = fb.FlexibilityBlocks(gather, len(C))
+    assert np.array_equal(small(0, a), C[np.ix_(a, a)]) and small.nbytes == 0

@@ -30,7 +30,6 @@ from __future__ import annotations
 
 import functools
 import os
-import threading
 from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
@@ -38,6 +37,7 @@ from scipy.linalg import cho_solve
 
 from ..contact.model import ContactEvaluation, ContactFields, ContactParams, ElasticFoundation
 from ..geometry.surface import FemurSurface, InlaySurface
+from .blocks import FlexibilityBlocks
 from .elastic import ElasticInlay
 from .lcp import solve_banded
 from .mesh import back_points, extrude_columns, tray_normal
@@ -46,11 +46,6 @@ from .params import FEParams
 __all__ = ["FiniteElementInlay"]
 
 
-#: Cached flexibility blocks of the contact problems (``FiniteElementInlay._block``): at most this many
-#: bytes together (a few MB per increment at the default mesh), and a block at most this many times the
-#: nodes asked for.
-_BLOCK_BYTES = 1 << 30
-_BLOCK_GROWTH = 1.5
 #: Threads that solve the increments' contact problems of an evaluation (``_solve_rows``), at least
 #: ``_ROWS_PER_THREAD`` increments each (the sequential start evaluates one increment at a time).
 _THREADS = min(8, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1)
@@ -89,9 +84,6 @@ class FiniteElementInlay(ElasticFoundation):
         self._back = back_points(inlay, inlay_mesh, self._tray, device)
         self._elastic = None
         self._fe_K = -1
-        self._blocks: dict[int, tuple] = {}
-        self._block_bytes = 0
-        self._blocks_lock = threading.Lock()
         self._overlaps = False
         self.compliance_builds = 0
         super().__init__(femur, inlay, params, device)
@@ -138,7 +130,7 @@ class FiniteElementInlay(ElasticFoundation):
         # the largest upward deflection of each node under a unit force anywhere [mm/N] (>= 0): the lower
         # bound of its deflection that clears most nodes outside the band without their deflections
         self._lift = np.maximum((-S).max(axis=1), 0.0)
-        self._blocks, self._block_bytes = {}, 0
+        self._blocks = FlexibilityBlocks(self._elastic.flexibility, inlay.node_count)
         self.compliance_builds += 1
 
     def set_params(self, params: ContactParams, *, run: int | None = None) -> None:
@@ -166,34 +158,10 @@ class FiniteElementInlay(ElasticFoundation):
         return S if ratio == 1.0 else S * ratio
 
     def _block(self, k: int, nodes: np.ndarray) -> np.ndarray:
-        """``S[nodes][:, nodes]`` [mm/N] at the current modulus, for the contact problem of increment ``k``:
-        taken from the block this increment gathered last where that holds every node of ``nodes`` (the
-        band near the contact moves by a few nodes from one Newton iteration or wear step to the next,
-        and a gather from a block of a few hundred nodes costs a tenth of one from the whole inlay's
-        matrix), else gathered afresh for these nodes and those of the last block (within
-        ``_BLOCK_GROWTH`` times as many), and kept while the cached blocks stay within ``_BLOCK_BYTES``."""
+        """``S[nodes][:, nodes]`` [mm/N] at the current modulus for the contact problem of increment ``k``,
+        from the blocks kept per increment (:class:`~warpwear.fe.blocks.FlexibilityBlocks`)."""
+        sub = self._blocks(k, nodes)
         ratio = self._fe_modulus / self.params.elastic_modulus_MPa
-        kept = self._blocks.get(k)  # (the increment's own entry: the threads of _solve_rows solve others)
-        if kept is not None:
-            pos = kept[1][nodes]
-            if np.all(pos >= 0):
-                sub = kept[2][np.ix_(pos, pos)]
-                return sub if ratio == 1.0 else sub * ratio
-            union = np.union1d(kept[0], nodes)
-            nodes_new = union if len(union) <= _BLOCK_GROWTH * len(nodes) else np.sort(nodes)
-        else:
-            nodes_new = np.sort(nodes)
-        block = self._elastic.flexibility(nodes_new, nodes_new)
-        with self._blocks_lock:
-            old = self._blocks.pop(k, None)
-            self._block_bytes -= 0 if old is None else old[2].nbytes
-            keep = self._block_bytes + block.nbytes <= _BLOCK_BYTES
-            if keep:
-                pos = np.full(self.inlay.node_count, -1, dtype=np.int64)
-                pos[nodes_new] = np.arange(len(nodes_new))
-                self._blocks[k] = (nodes_new, pos, block)
-                self._block_bytes += block.nbytes
-        sub = block[np.ix_(pos[nodes], pos[nodes])] if keep else self._elastic.flexibility(nodes, nodes)
         return sub if ratio == 1.0 else sub * ratio
 
     def _fe_buffers(self, B: int) -> dict:
