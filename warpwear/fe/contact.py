@@ -147,21 +147,26 @@ class FiniteElementInlay(ElasticFoundation):
         return self._elastic
 
     @property
+    def _modulus_ratio(self) -> float:
+        """Flexibility at the current modulus over that at the modulus it was computed with (C ~ 1/E)."""
+        return self._fe_modulus / self.params.elastic_modulus_MPa
+
+    @property
     def _self_flexibility(self) -> np.ndarray:
         """Diagonal of the surface flexibility [mm/N] at the current modulus, (N,)."""
-        return self._diag * (self._fe_modulus / self.params.elastic_modulus_MPa)
+        return self._diag * self._modulus_ratio
 
     def flexibility(self, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
         """``S[rows][:, cols]`` of the surface flexibility [mm/N] at the current modulus."""
         S = self._elastic.flexibility(rows, cols)
-        ratio = self._fe_modulus / self.params.elastic_modulus_MPa
+        ratio = self._modulus_ratio
         return S if ratio == 1.0 else S * ratio
 
     def _block(self, k: int, nodes: np.ndarray) -> np.ndarray:
         """``S[nodes][:, nodes]`` [mm/N] at the current modulus for the contact problem of increment ``k``,
         from the blocks kept per increment (:class:`~warpwear.fe.blocks.FlexibilityBlocks`)."""
         sub = self._blocks(k, nodes)
-        ratio = self._fe_modulus / self.params.elastic_modulus_MPa
+        ratio = self._modulus_ratio
         return sub if ratio == 1.0 else sub * ratio
 
     def _fe_buffers(self, B: int) -> dict:
@@ -267,7 +272,6 @@ class FiniteElementInlay(ElasticFoundation):
                 return self._block(k, near[rows])
             return self.flexibility(near[rows], near[cols])
 
-        ratio = self._fe_modulus / self.params.elastic_modulus_MPa
         sol = solve_banded(
             flexibility,
             g[near],
@@ -276,7 +280,7 @@ class FiniteElementInlay(ElasticFoundation):
             prev[near] if prev is not None else None,
             band_mm=self.fe.contact_band_mm,
             tol_mm=self.fe.lcp_tolerance_mm,
-            lift=self._lift[near] * ratio,
+            lift=self._lift[near] * self._modulus_ratio,
             deflections=self._overlaps,
         )
         force[near] = sol.force_N
@@ -354,7 +358,8 @@ class FiniteElementInlay(ElasticFoundation):
                 Dc[r] = -bdir[r, A].T @ df
 
         # the increments' problems are independent: spread over the cores (the gathers and factorisations
-        # release the GIL; 1.5x on two cores), each solved as it would be alone, so the result is the same
+        # release the GIL; a warm cycle and its fields about 14 % faster on two cores), each solved as it
+        # would be alone, so the result is the same
         threads = min(_THREADS, len(g) // _ROWS_PER_THREAD)
         if threads > 1:
             with ThreadPoolExecutor(threads, thread_name_prefix="fe-contact") as pool:

@@ -184,9 +184,6 @@ def solve_banded(
     g = np.asarray(g, dtype=float)
     n = len(g)
     band = np.flatnonzero(g > -band_mm)
-    if len(band) == n:  # (the caches of the pairs skip those far from contact: often every node is near)
-        local = np.asarray(flexibility(band, band)) if n <= _LOCAL_BLOCK else flexibility
-        return solve_contact(local, g, self_flexibility, onset_mm, f0, tol_mm=tol_mm, max_iter=max_iter)
     rest = np.setdiff1d(np.arange(n), band, assume_unique=True)
     start = None if f0 is None else np.asarray(f0)[band]
     if len(band):
