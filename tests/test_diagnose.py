@@ -283,3 +283,16 @@ def test_bench_diagnose_smoke(capsys):
     assert out["named"] == ["wear-factor"], out["verdict"]
     assert out["fitted"]["wear_scale"] == pytest.approx(1.6, rel=0.1)
     assert {"nominal_model", "fits", "extension", "total"} <= set(out["stages_s"])
+
+
+def test_causes_are_fitted_one_at_a_time_on_a_cuda_device():
+    """Warp's current stream is per device, not per thread: on a CUDA device the fits run one at a time
+    (two at once failed on an H200); on the CPU as many as the options ask, never more than the causes."""
+    from warpwear.diagnose.engine import fit_workers
+    from warpwear.diagnose.model import DiagnoseOptions
+
+    opts = DiagnoseOptions(workers=3)
+    assert fit_workers(opts, "cuda:0", 10) == 1
+    assert fit_workers(opts, "cpu", 10) == 3
+    assert fit_workers(opts, "cpu", 2) == 2
+    assert fit_workers(opts, None, 0) == 1

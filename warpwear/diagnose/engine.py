@@ -166,6 +166,18 @@ def prepare(bundle, opts: DiagnoseOptions, device=None, cache=None, progress=Non
     return ctx, seconds
 
 
+def fit_workers(opts: DiagnoseOptions, device: str | None, causes: int) -> int:
+    """Threads fitting causes at once: ``opts.workers`` on the CPU, one on a CUDA device. Warp's current
+    stream is the device's, not the thread's: while one thread's field kernels run inside XLA on XLA's
+    stream (an FFI call, captured into XLA's CUDA graph), another thread's solver launches its own graph
+    on that same stream and both fail (measured on an H200, jax 0.11.2, warp 1.20.1, 2026-12-17:
+    "operation not permitted when stream is capturing", then an illegal memory access that ended the
+    process)."""
+    if str(device or "cpu").startswith("cuda"):
+        return 1
+    return max(1, min(opts.workers, causes))
+
+
 def fit_causes(bundle, ctx: FitContext, causes: dict, progress=None) -> list[CauseFit]:
     """Fit every cause of ``causes`` (name -> cause) that applies to the bundle, ``ctx.opts.workers`` at a
     time (each worker with a solver of its own: every evaluation starts from the same solver state, so
@@ -191,7 +203,7 @@ def fit_causes(bundle, ctx: FitContext, causes: dict, progress=None) -> list[Cau
             _say(progress, f"  {c.name:18s} {what} ({fit.seconds:.1f} s)")
         return fit
 
-    workers = max(1, min(ctx.opts.workers, len(todo)))
+    workers = fit_workers(ctx.opts, ctx.model.problems["commanded"].device, len(todo))
     if workers == 1:
         return fits + [run(c, ctx) for c in todo]
     contexts = [ctx] + [ctx.with_model(ctx.model.clone()) for _ in range(workers - 1)]
@@ -244,7 +256,8 @@ def _diagnose(bundle, causes, opts: DiagnoseOptions, device, progress, cache) ->
         notes.append("one wear specimen and fewer than four intervals: no measure could be held out of the fit")
     selected = CAUSES if causes is None else {k: CAUSES[k] for k in causes}
     t1 = time.perf_counter()
-    _say(progress, f"fitting {len(selected)} causes ({opts.workers} at a time)")
+    workers = fit_workers(opts, ctx.model.problems["commanded"].device, len(selected))
+    _say(progress, f"fitting {len(selected)} causes ({workers} at a time)")
     c1 = time.process_time()
     fits = fit_causes(bundle, ctx, selected, progress)
     seconds["fits"] = time.perf_counter() - t1

@@ -79,8 +79,9 @@ class DiagnoseOptions:
     cache_modes: bool = True
     """Keep the measured modes on disk (:func:`~.discretisation.cached_modes`)."""
     workers: int = 2
-    """Threads fitting causes at once, each with a solver and compiled objectives of its own (the results
-    do not depend on it: every fit starts from the same solver state)."""
+    """Threads fitting causes at once on the CPU, each with a solver and compiled objectives of its own (the
+    results do not depend on it: every fit starts from the same solver state); one on a CUDA device
+    (:func:`~.engine.fit_workers` says why)."""
     pair_of_causes: bool = True
     """Where the best cause leaves a misfit, fit it together with the second (two effects at once)."""
 
