@@ -70,3 +70,31 @@ def test_identification_study_runs_case_major_and_resumes(tmp_path):
     assert ("wear-factor", 1) not in [(t, c) for _, t, c, _ in mod._todo(args)]
     shard = mod._todo(mod.argparse.Namespace(**(vars(args) | {"shard": "1/4"})))
     assert shard == [item for item in shards[1] if item[1:3] != ("wear-factor", 1)]
+
+
+def test_identification_on_an_h100_agrees_with_the_cpu_case_by_case(tmp_path):
+    """The H100 shard of the identification study (docs/identification-h100/) has the CPU's verdicts, named
+    causes and fitted values (1e-4); a case whose verdict or fitted value is changed is found."""
+    import json
+    import shutil
+
+    root = Path(__file__).resolve().parents[1] / "docs"
+    compare = _load("compare_identification").compare
+    out = compare(root / "identification", root / "identification-h100")
+    assert out["agree"] and len(out["rows"]) == 8
+    assert max(r["fitted_rel"] for r in out["rows"]) < 1e-5
+    for change in ("verdict", "fitted"):
+        other = tmp_path / change
+        shutil.copytree(root / "identification-h100", other)
+        f = other / "fluid-uptake-002.json"
+        row = json.loads(f.read_text())
+        if change == "verdict":
+            row["verdict"] = "no significant discrepancy"
+        else:
+            row["fitted"] = {k: v * 1.001 for k, v in row["fitted"].items()}
+        f.write_text(json.dumps(row))
+        bad = compare(root / "identification", other)
+        assert not bad["agree"], change
+        assert [r["case"] for r in bad["rows"] if not r["verdict"] or r["fitted_rel"] > 1e-4] == [
+            "fluid-uptake-002"
+        ]
