@@ -48,6 +48,7 @@ def main(argv: list[str] | None = None) -> dict:
     import dataclasses
 
     from warpwear.diagnose import DiagnoseOptions, diagnose
+    from warpwear.diagnose.engine import fit_workers
 
     opts = DiagnoseOptions(cache_modes=args.cached_modes, discretisation=not args.smoke)
     if args.workers:
@@ -61,7 +62,7 @@ def main(argv: list[str] | None = None) -> dict:
     out = {
         "bundle": "smoke" if args.smoke else str(EXAMPLE.name),
         "device": args.device or "config",
-        "workers": opts.workers,
+        "workers": fit_workers(opts, args.device, 1 << 30),  # those used: one on a CUDA device
         "wall_s": wall,
         "cpu_s": cpu,
         "peak_rss_MB": peak_mb,

@@ -6,8 +6,8 @@
    the gravimetric wear rate, the deviation map, each against its uncertainty.
 2. Every applicable cause of the registry (:mod:`warpwear.diagnose.causes`) is fitted to the measures
    that are not held out, by L-BFGS-B on the JAX gradient of the chi-square of the cause's surrogate
-   (:mod:`.fit`), two causes at a time in threads of their own; a cause whose evaluation fails is ranked
-   last with its error.
+   (:mod:`.fit`), two causes at a time in threads of their own on the CPU and one at a time on a CUDA
+   device (:func:`fit_workers`); a cause whose evaluation fails is ranked last with its error.
 3. The causes are ranked by the Bayesian information criterion ``BIC = chi2 + k ln n`` (k parameters,
    n fitted residuals) and the verdict is decided (:mod:`.decide`: "no significant discrepancy", "named"
    or "not explained by any candidate").
@@ -179,7 +179,7 @@ def fit_workers(opts: DiagnoseOptions, device: str | None, causes: int) -> int:
 
 
 def fit_causes(bundle, ctx: FitContext, causes: dict, progress=None) -> list[CauseFit]:
-    """Fit every cause of ``causes`` (name -> cause) that applies to the bundle, ``ctx.opts.workers`` at a
+    """Fit every cause of ``causes`` (name -> cause) that applies to the bundle, :func:`fit_workers` at a
     time (each worker with a solver of its own: every evaluation starts from the same solver state, so
     the results do not depend on which worker fits which cause); those that do not apply, or whose
     evaluation fails, are kept as not fitted (ranked last)."""
