@@ -2,7 +2,8 @@
 
 :func:`fit_cause` minimises the chi-square of the fitted measures over the cause's parameters with
 scipy's L-BFGS-B on the JAX gradient of the cause's surrogate (:meth:`~.model.TestModel.surrogate`, one
-cycle); the parameters' standard uncertainties come from L-BFGS-B's own curvature pairs (its inverse
+cycle), and a compass search on its values where L-BFGS-B's line search fails at a kink
+(:func:`~.minimise.minimise`); the parameters' standard uncertainties come from L-BFGS-B's own curvature pairs (its inverse
 Hessian approximation, no extra evaluations). :func:`polish` refits it around the exact re-run of its
 extension (:func:`rerun`, every wear step), correcting the surrogate by the difference until the
 estimate stops moving. A cause without free parameters is evaluated by its exact re-run alone.
@@ -27,6 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .causes import Cause
+from .minimise import lbfgs_std, minimise
 from .model import DiagnoseOptions, Measurements, Prediction, TestModel
 from .residuals import chi_square, residuals
 
@@ -298,7 +300,6 @@ def fit_cause(ctx: FitContext, cause: Cause, x0=None, correction=None):
     a fit does not depend on what was solved before it."""
     import jax
     import jax.numpy as jnp
-    from scipy.optimize import minimize
 
     model, opts, drive = ctx.model, ctx.opts, cause.drive
     model.nominal_poses(drive)
@@ -348,21 +349,18 @@ def fit_cause(ctx: FitContext, cause: Cause, x0=None, correction=None):
             return 1e6 * (1.0 + float(np.sum(np.asarray(u) ** 2))), 2e6 * np.asarray(u, dtype=float)
         return v / scale, g / scale
 
-    # a relative change of 1e-8 of a chi-square (scaled to 1 at the start) is far below what a BIC judges
-    options = {"maxiter": opts.max_iterations, "ftol": 1e-8, "gtol": 1e-6}
-    r = minimize(fg, u0, jac=True, method="L-BFGS-B", bounds=bounds, options=options)
-    return nom + r.x * typ, _lbfgs_std(r, typ, scale), float(r.fun) * scale, count["n"], str(r.message)
+    def f(u):
+        count["n"] += 1
+        try:
+            v = evaluate(u, False)[0]
+        except Exception as err:  # noqa: BLE001 (as in fg: a point the model refuses is worse than any)
+            if not is_model_failure(err):
+                raise
+            return np.inf
+        return v / scale if np.isfinite(v) else np.inf
 
-
-def _lbfgs_std(r, typ, scale) -> np.ndarray:
-    """Standard uncertainties of the parameters from L-BFGS-B's inverse-Hessian approximation of the
-    scaled objective ``chi2 / scale``: cov = 2 H_chi2^-1 = (2 / scale) H^-1 (NaN where it has no curvature
-    pairs yet: a fit that did not move)."""
-    if int(getattr(r, "nit", 0)) < 1:
-        return np.full(len(typ), np.nan)
-    cov = (2.0 / scale) * np.asarray(r.hess_inv.todense())
-    var = np.diag(cov)
-    return typ * np.sqrt(np.where(var > 0, var, np.nan))
+    r, message = minimise(fg, f, u0, bounds, opts.max_iterations)
+    return nom + r.x * typ, lbfgs_std(r, typ, scale), float(r.fun) * scale, count["n"], message
 
 
 def evaluate_cause(ctx: FitContext, cause: Cause) -> CauseFit:
