@@ -96,13 +96,14 @@ def test_effect_outside_the_registry_is_never_named(cache, generator):
 def test_two_effects_at_once_are_both_named(cache, generator):
     """A raised wear factor and a malposition: both are named (the pair explains what either leaves).
 
-    The wear factor is drawn within the registry's realistic sizes (a scale of 1.35 to 1.7). Beyond them
-    the pair's fit can stall: at 1.80 with a 1.51 mm malposition (``WARPWEAR_TEST_SEED=21887319``,
-    2026-12-17) L-BFGS-B stopped at a wear scale of 1.45, at a kink of the objective in the ML offset
-    near 0, where the exact re-run at 1.8 fits better (chi-square 1816 against 2930); the same seed with
-    a scale of 1.7 names both. A lead of the notes of issue 14."""
+    The wear factor is drawn from a scale of 1.5 to 1.8, up to a little past the registry's realistic sizes
+    (1.35 to 1.7). At 1.80 with a 1.51 mm malposition (``WARPWEAR_TEST_SEED=21887319``) the pair's
+    L-BFGS-B fit stalled at a scale of 1.45 on a kink of the objective in the ML offset near 0 (it
+    "converged" with a gradient of 2.1) and the case was "not explained by any candidate"; the compass
+    search the minimiser now runs on a stall (:mod:`warpwear.diagnose.minimise`) steps on, and that seed
+    names both with the scale fitted at 1.70 (2026-12-17)."""
     rng = np.random.default_rng(SEED + 3)
-    parameters = ([rng.uniform(1.5, 1.7)], [rng.choice([-1, 1]) * rng.uniform(1.5, 2.5), 0.0])
+    parameters = ([rng.uniform(1.5, 1.8)], [rng.choice([-1, 1]) * rng.uniform(1.5, 2.5), 0.0])
     row = _trial(
         ("wear-factor", "malposition"),
         SEED + 3,
@@ -208,8 +209,11 @@ def test_every_cause_over_its_bounds_solves_or_is_reported(cache, generator, tmp
 
 
 def test_same_verdict_and_values_in_one_process_and_in_another(cache, generator, tmp_path):
-    """The same bundle diagnosed twice here and once by the CLI in a fresh process: the same verdict and
-    fitted values to 1e-6 (every evaluation starts from the same solver state); the CLI writes its report."""
+    """The same bundle diagnosed here (on this file's model cache, which made the bundle and the other
+    tests' diagnoses) and by the CLI in a fresh process: the same verdict and fitted values to 1e-6 (every
+    evaluation starts from the same solver state, whatever was solved before); the CLI writes its report.
+    (A second diagnosis here, kept until 2026-12-17, gave the same values to the bit in every run seen and
+    cost 70 of the test's 265 s.)"""
     from warpwear.diagnose import diagnose, make_bundle
     from warpwear.diagnose.trials import trial_config
 
@@ -226,7 +230,7 @@ def test_same_verdict_and_values_in_one_process_and_in_another(cache, generator,
         scan_points=15_000,
     )
     causes = ["malposition"]  # one cause: the repeatability of a fit and its verdict, in the time of a test
-    runs = [diagnose(path, causes=causes, cache=cache) for _ in range(2)]
+    here = diagnose(path, causes=causes, cache=cache)
     out = tmp_path / "report"
     env = dict(os.environ, PYTHONPATH=os.getcwd())
     cmd = [sys.executable, "-m", "warpwear.cli", "diagnose", str(path), "--out", str(out)]
@@ -235,12 +239,9 @@ def test_same_verdict_and_values_in_one_process_and_in_another(cache, generator,
     print(done.stdout[-2000:], done.stderr[-2000:])
     assert done.returncode == 0
     other = json.loads((out / "diagnosis.json").read_text())
-    print(
-        f"hidden {truth['parameters']}; fitted {[r.best.x.tolist() for r in runs]}, CLI {other['best_fit']['parameters']}"
-    )
-    assert runs[0].named == runs[1].named == other["named_cause"] == "malposition"
-    x = runs[0].best.x
-    np.testing.assert_allclose(runs[1].best.x, x, rtol=1e-6, atol=1e-9)
+    print(f"hidden {truth['parameters']}; fitted {here.best.x.tolist()}, CLI {other['best_fit']['parameters']}")
+    assert here.named == other["named_cause"] == "malposition"
+    x = here.best.x
     np.testing.assert_allclose(list(other["best_fit"]["parameters"].values()), x, rtol=1e-6, atol=1e-9)
     for name in ("report.md", "kinematics.png", "gravimetry.png", "ranking.png", "maps.png"):
         assert (out / name).exists(), name
@@ -272,9 +273,10 @@ def test_example_bundle_is_valid_and_synthetic():
     assert len(b.kinematics_intervals) == 5 and set(b.scans) == set(b.test.wear_specimens)
 
 
-def test_bench_diagnose_smoke(capsys):
+def test_bench_diagnose_smoke(cache, capsys):
     """studies/bench_diagnose.py --smoke: a progress line per stage and per cause, the stage timings, and the
-    raised wear factor named (the bundle is made by the diagnosis model itself)."""
+    raised wear factor named (the bundle is made by the diagnosis model itself, from this file's model
+    cache: the benchmark's own figures are of a cold process)."""
     import importlib.util
     from pathlib import Path
 
@@ -282,7 +284,7 @@ def test_bench_diagnose_smoke(capsys):
     spec = importlib.util.spec_from_file_location("bench_diagnose", path)
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
-    out = mod.main(["--smoke"])
+    out = mod.main(["--smoke"], cache=cache)
     printed = capsys.readouterr().out
     for stage in ("nominal model:", "fitting 2 causes", "  wear-factor", "deciding:"):
         assert stage in printed, (stage, printed)
