@@ -26,19 +26,27 @@ from pathlib import Path
 EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "iso14243-1-bench"
 
 
-def _smoke_bundle(folder: Path) -> tuple[Path, list[str]]:
+def _smoke_bundle(folder: Path, cache) -> tuple[Path, list[str]]:
     import numpy as np
 
     from warpwear.diagnose.synthetic import make_bundle
     from warpwear.diagnose.trials import trial_config
 
     path, _ = make_bundle(
-        folder / "bundle", trial_config(), effect="wear-factor", parameters=[1.6], rng=np.random.default_rng(1)
+        folder / "bundle",
+        trial_config(),
+        effect="wear-factor",
+        parameters=[1.6],
+        rng=np.random.default_rng(1),
+        cache=cache,
     )
     return path, ["wear-factor", "fluid-uptake"]
 
 
-def main(argv: list[str] | None = None) -> dict:
+def main(argv: list[str] | None = None, *, cache=None) -> dict:
+    """Run the benchmark (arguments as the command line's); ``cache``: a
+    :class:`~warpwear.diagnose.cache.ModelCache` the smoke bundle is made and diagnosed with (a test's,
+    shared with its other diagnoses; default: a cold process, as the figures are measured)."""
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--device", default=None, help="cpu or cuda:0 (default: the bundle config's)")
     ap.add_argument("--workers", type=int, default=None, help="causes fitted at once (default: the option's)")
@@ -54,9 +62,9 @@ def main(argv: list[str] | None = None) -> dict:
     if args.workers:
         opts = dataclasses.replace(opts, workers=args.workers)
     with tempfile.TemporaryDirectory() as tmp:
-        bundle, causes = (EXAMPLE, None) if not args.smoke else _smoke_bundle(Path(tmp))
+        bundle, causes = (EXAMPLE, None) if not args.smoke else _smoke_bundle(Path(tmp), cache)
         t0, c0 = time.perf_counter(), time.process_time()
-        d = diagnose(bundle, causes=causes, options=opts, device=args.device, progress=print)
+        d = diagnose(bundle, causes=causes, options=opts, device=args.device, progress=print, cache=cache)
         wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     out = {
