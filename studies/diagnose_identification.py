@@ -140,7 +140,10 @@ def _one_thread() -> None:
 
 
 def _init(device, scan_read: bool) -> None:
+    from warpwear.diagnose.scans.io import set_query_workers
+
     _one_thread()
+    set_query_workers(1)  # J processes share the cores (the scans' queries would each take them all)
     _Worker.start(device, 1, scan_read)
 
 

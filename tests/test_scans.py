@@ -96,6 +96,21 @@ def test_icp_removes_known_misalignment(seen, before):
     assert 0.6 * np.sqrt(2) * NOISE_MM < info.rms_mm < 1.1 * np.sqrt(2) * NOISE_MM
 
 
+def test_icp_is_the_same_on_one_thread_as_on_every_core(seen, before):
+    """The queries' threads (``set_query_workers``: one in each process of a study's ``--jobs``) change
+    nothing: the same pose to the bit."""
+    from warpwear.diagnose.scans.io import query_workers, set_query_workers
+
+    moving = scan(seen, 3, pose=(R_TRUE, T_TRUE), n=10_000)
+    poses = []
+    for n in (1, -1):
+        set_query_workers(n)
+        assert query_workers() == n
+        R, t, _ = icp(moving.points, before.points, before.normals)
+        poses.append(np.concatenate([R.ravel(), t]))
+    assert np.array_equal(poses[0], poses[1])
+
+
 def test_icp_holds_fixed_dofs(before):
     """On the flat plateau solve only (rx, ry, tz): remove a 0.3 mm lift, keep a 0.5 mm shift along x."""
     plateau = default_reference_mask(before.points, before.normals)

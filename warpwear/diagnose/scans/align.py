@@ -15,7 +15,7 @@ from scipy.spatial import cKDTree
 
 from ..bundle import check_scan_matches
 from .icp import ICPInfo, _axis_candidates, _best_candidate, _dense, _moments, _subsample, icp
-from .io import ScanAlignmentError, ScanData
+from .io import ScanAlignmentError, ScanData, query_workers
 
 __all__ = [
     "reference_plane_covariance",
@@ -148,7 +148,7 @@ def align_scans(
     )
     R, t = R2 @ R1, R2 @ t1 + t2
     final = placed.points[ref_moving] @ R2.T + t2
-    _, idx = ref_tree.query(final, workers=-1)
+    _, idx = ref_tree.query(final, workers=query_workers())
     res = np.einsum("ij,ij->i", final - ref_p[idx], ref_n[idx])
     return Alignment(
         rotation=R,
@@ -219,7 +219,7 @@ def register_to_model(
         mov, fix_p, fix_n, init=best, max_iterations=max_iterations, tol=tol, trim=trim, fixed_tree=tree
     )
     x = scan.points @ R.T + t
-    _, idx = tree.query(x, workers=-1)
+    _, idx = tree.query(x, workers=query_workers())
     full_rms = float(np.sqrt(np.mean(np.einsum("ij,ij->i", x - fix_p[idx], fix_n[idx]) ** 2)))
     if info.rms_mm > max_rms_mm:
         raise ScanAlignmentError(

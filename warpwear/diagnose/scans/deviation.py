@@ -16,7 +16,7 @@ from scipy.spatial import cKDTree
 
 from ..bundle import check_scan_matches
 from .align import Alignment, Registration, align_scans, default_reference_mask, register_to_model
-from .io import ScanData
+from .io import ScanData, query_workers
 
 __all__ = ["surface_height", "deviation_map", "scan_noise_estimate", "ScanDeviation", "scan_deviation"]
 
@@ -89,7 +89,7 @@ def surface_height(
     # the slope of each point's tangent plane, dz/dx and dz/dy (bounded: n_z > min_normal_z > 0)
     grad = -nrm[:, :2] / nrm[:, 2:3]
     tree = cKDTree(pts[:, :2])
-    for i, near in enumerate(tree.query_ball_point(xy, r=radius_mm, workers=-1)):
+    for i, near in enumerate(tree.query_ball_point(xy, r=radius_mm, workers=query_workers())):
         if not near:
             continue
         p = pts[near]

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
-from .io import ScanAlignmentError
+from .io import ScanAlignmentError, query_workers
 
 __all__ = ["DOF_NAMES", "ICPInfo", "icp", "rotation_angle_deg"]
 
@@ -153,7 +153,7 @@ def icp(
     for _ in range(max_iterations):
         iterations += 1
         x = mov @ R.T + t
-        _, idx = tree.query(x, workers=-1)
+        _, idx = tree.query(x, workers=query_workers())
         n = nrm[idx]
         r = np.einsum("ij,ij->i", x - fix[idx], n)
         sel = np.sort(np.argpartition(np.abs(r), keep - 1)[:keep] if keep < len(r) else np.arange(len(r)))
@@ -182,7 +182,7 @@ def icp(
 
 def _trimmed_rms(x: np.ndarray, fix: np.ndarray, nrm: np.ndarray, tree: cKDTree, keep: int) -> float:
     """RMS of the ``keep`` smallest point-to-plane distances of the points ``x`` to the fixed surface [mm]."""
-    _, idx = tree.query(x, workers=-1)
+    _, idx = tree.query(x, workers=query_workers())
     r = np.abs(np.einsum("ij,ij->i", x - fix[idx], nrm[idx]))
     kept = np.partition(r, keep - 1)[:keep] if keep < len(r) else r
     return float(np.sqrt(np.mean(kept**2)))

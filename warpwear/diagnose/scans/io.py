@@ -20,6 +20,23 @@ from scipy.spatial import cKDTree
 from ...errors import BundleError
 from ..bundle import Bundle, check_scan_matches
 
+#: Threads of every nearest-neighbour query of the scans (scipy's ``cKDTree`` ``workers``; each query
+#: point's answer is the same for any number): -1, every core. A process among several on one machine sets
+#: it with :func:`set_query_workers` (``studies/diagnose_identification.py --jobs`` sets 1).
+_QUERY_WORKERS = -1
+
+
+def set_query_workers(n: int) -> None:
+    """Threads of the scans' nearest-neighbour queries (-1: every core)."""
+    global _QUERY_WORKERS
+    _QUERY_WORKERS = int(n)
+
+
+def query_workers() -> int:
+    """Threads of the scans' nearest-neighbour queries (:func:`set_query_workers`)."""
+    return _QUERY_WORKERS
+
+
 __all__ = ["SCAN_SUFFIXES", "ScanAlignmentError", "ScanData", "estimate_normals", "load_scan", "load_bundle_scans"]
 
 #: File suffixes :func:`load_scan` reads (meshes, or PLY point clouds).
@@ -110,7 +127,7 @@ def estimate_normals(points: np.ndarray, *, neighbours: int = _NORMAL_NEIGHBOURS
     pts = np.asarray(points, dtype=np.float64)
     k = min(neighbours, len(pts))
     tree = cKDTree(pts)
-    _, idx = tree.query(pts, k=k, workers=-1)
+    _, idx = tree.query(pts, k=k, workers=query_workers())
     normals = np.empty_like(pts)
     for s in range(0, len(pts), 100_000):  # chunks bound the (chunk, k, 3) neighbourhood arrays
         nb = pts[idx[s : s + 100_000]]

@@ -34,7 +34,7 @@ import numpy as np
 from scipy.spatial import Delaunay, cKDTree
 
 from .deviation import plane_is_posed
-from .io import ScanData
+from .io import ScanData, query_workers
 
 __all__ = ["ReadOperator", "height_read_operator"]
 
@@ -117,7 +117,7 @@ def height_read_operator(
         return ReadOperator(np.zeros(0, int), np.zeros(0, int), np.zeros(0), N)
     # W: nodes x points, the plane-fit weights of the points within the radius of each node
     w_rows, w_cols, w_vals = [], [], []
-    for i, near in enumerate(cKDTree(pts).query_ball_point(xy_nodes, r=radius_mm, workers=-1)):
+    for i, near in enumerate(cKDTree(pts).query_ball_point(xy_nodes, r=radius_mm, workers=query_workers())):
         if not near:
             continue
         near = np.asarray(near)
