@@ -32,6 +32,19 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from fe_vs_ef import configs  # noqa: E402  (the comparison's configurations, beside this script)
 
 
+def _step_line(name: str, t0: float, cycles: float):
+    """A progress line per wear step, flushed (a run cut short by a time limit still says how far it got)."""
+
+    def on_step(state, cycle, cycle_wear):
+        print(
+            f"  {name} run: step {len(state.history)}, {state.cycles:.4g} of {cycles:g} cycles at "
+            f"{time.perf_counter() - t0:.1f} s",
+            flush=True,
+        )
+
+    return on_step
+
+
 def main(argv: list[str] | None = None) -> dict:
     from warpwear.build import setup, wear_simulation
     from warpwear.jobs.wear import run_wear
@@ -65,7 +78,7 @@ def main(argv: list[str] | None = None) -> dict:
         out[name] = {"setup_s": t1 - t0, "cold_cycle_s": t2 - t1, "warm_cycle_s": float(np.median(warm))}
         if not args.no_run:
             sim = wear_simulation(setup(cfg, implant_=implant, bc=bc))  # the run builds its own model
-            res = sim.run()
+            res = sim.run(on_step=_step_line(name, t3, cycles=cfg.run.cycles))
             out[name]["run_s"] = time.perf_counter() - t3
             out[name]["wear_steps"] = res.summary()["wear_steps"]
             out[name]["run_compliance_builds"] = getattr(sim.model, "compliance_builds", 0)

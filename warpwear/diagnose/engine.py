@@ -204,6 +204,7 @@ def fit_causes(bundle, ctx: FitContext, causes: dict, progress=None) -> list[Cau
         return fit
 
     workers = fit_workers(ctx.opts, ctx.model.problems["commanded"].device, len(todo))
+    _say(progress, f"fitting {len(todo)} causes ({workers} at a time; {len(fits)} do not apply)")
     if workers == 1:
         return fits + [run(c, ctx) for c in todo]
     contexts = [ctx] + [ctx.with_model(ctx.model.clone()) for _ in range(workers - 1)]
@@ -256,8 +257,6 @@ def _diagnose(bundle, causes, opts: DiagnoseOptions, device, progress, cache) ->
         notes.append("one wear specimen and fewer than four intervals: no measure could be held out of the fit")
     selected = CAUSES if causes is None else {k: CAUSES[k] for k in causes}
     t1 = time.perf_counter()
-    workers = fit_workers(opts, ctx.model.problems["commanded"].device, len(selected))
-    _say(progress, f"fitting {len(selected)} causes ({workers} at a time)")
     c1 = time.process_time()
     fits = fit_causes(bundle, ctx, selected, progress)
     seconds["fits"] = time.perf_counter() - t1
