@@ -141,9 +141,11 @@ def _one_thread() -> None:
 
 def _init(device, scan_read: bool) -> None:
     from warpwear.diagnose.scans.io import set_query_workers
+    from warpwear.warp_runtime import set_cpu_threads
 
     _one_thread()
     set_query_workers(1)  # J processes share the cores (the scans' queries would each take them all)
+    set_cpu_threads(1)  # and so would a split CPU launch
     _Worker.start(device, 1, scan_read)
 
 

@@ -235,13 +235,15 @@ class ElasticFoundation:
             self._buffers[key] = wp.ones(B, dtype=wp.int32, device=self.device)
         return self._buffers[key]
 
-    def launch_evaluation(self, buf: dict, evaluate, jacobian: bool) -> None:
+    def launch_evaluation(self, buf: dict, evaluate, jacobian: bool, split: bool = True) -> None:
         """Odometer, pose frames and the contact kernel for the packed rows of ``buf`` whose ``evaluate``
         flag (one per row) is 1, on the device and without a host synchronisation: the forces and tangents
-        land in ``buf["out"]`` (zeroed by the caller)."""
+        land in ``buf["out"]`` (zeroed by the caller). ``split``: the rows are distinct (run, increment)
+        pairs, so a CPU launch may be split over the cores (:func:`~warpwear.warp_runtime.launch_split`)."""
         import warp as wp
 
         from ..kernels import contact_newton as kn
+        from ..warp_runtime import launch_split
 
         B = buf["batch"].shape[0]
         d = self.device
@@ -253,13 +255,12 @@ class ElasticFoundation:
             device=d,
         )
         wp.launch(kn.pose_frames, dim=B, inputs=[buf["batch"]], outputs=list(buf["frames"]), device=d)
-        f = buf["frames"]
         a = self._node_arrays
         p = self.params
-        wp.launch(
-            kn.contact_newton,
-            dim=(B, a["points"].shape[1]),
-            inputs=[
+
+        def arguments(r0, r1):  # the rows r0:r1 (launch_split splits a CPU launch over the cores)
+            f = [x[r0:r1] for x in buf["frames"]]
+            inputs = [
                 self._mesh.id,
                 self._fverts,
                 self._fnormals,
@@ -275,18 +276,18 @@ class ElasticFoundation:
                 self._grid_cell,
                 self._grid_face,
                 self._grid_dist,
-                buf["batch"],
+                buf["batch"][r0:r1],
                 self._odometer,
-                evaluate,
+                evaluate[r0:r1],
                 self._params,
                 p.law_id,
                 float(p.search_radius_mm),
                 float(p.edge_width_mm),
                 int(jacobian),
-            ],
-            outputs=[self._cache, self._clearance, self._odometer_at, buf["out"]],
-            device=d,
-        )
+            ]
+            return inputs, [self._cache, self._clearance, self._odometer_at, buf["out"][r0:r1]]
+
+        launch_split(kn.contact_newton, (B, a["points"].shape[1]), arguments, d, split=split)
 
     def _pack(self, poses, poses_prev, rows, run: int) -> dict:
         from ..kernels import contact_newton as kn
@@ -321,7 +322,7 @@ class ElasticFoundation:
         rows = np.arange(B) if rows is None else np.asarray(rows, dtype=np.int64)
         buf = self._pack(poses, np.asarray(poses_prev, dtype=np.float64), rows, run)
         buf["out"].zero_()
-        self.launch_evaluation(buf, self._all_rows(B), jacobian)
+        self.launch_evaluation(buf, self._all_rows(B), jacobian, split=len(np.unique(rows)) == B)
         return _unpack_evaluation(buf["out"].numpy(), jacobian)
 
     def foot_points(self, poses: np.ndarray, *, run: int = 0, fraction_reach: bool = False) -> tuple:
@@ -341,13 +342,15 @@ class ElasticFoundation:
         projected by the last :meth:`foot_points` measured there: their gap at its poses)."""
         return self._clearance.numpy()[run].astype(np.float64)
 
-    def launch_foot_points(self, buf: dict, evaluate, *, fraction_reach: bool) -> None:
+    def launch_foot_points(self, buf: dict, evaluate, *, fraction_reach: bool, split: bool = True) -> None:
         """Odometer, pose frames and the foot-point kernel for the packed rows of ``buf`` whose ``evaluate``
         flag is 1 (no sync); ``fraction_reach``: mark the pairs beyond the reach of any contact instead of
-        projecting them (the Warp field kernel's shortcut; see ``contact_newton.foot_points``)."""
+        projecting them (the Warp field kernel's shortcut; see ``contact_newton.foot_points``); ``split``: as
+        :meth:`launch_evaluation`'s."""
         import warp as wp
 
         from ..kernels import contact_newton as kn
+        from ..warp_runtime import launch_split
 
         B = buf["batch"].shape[0]
         d = self.device
@@ -360,33 +363,17 @@ class ElasticFoundation:
         )
         wp.launch(kn.pose_frames, dim=B, inputs=[buf["batch"]], outputs=list(buf["frames"]), device=d)
         out = self.field_buffers(self._K)
-        cur = buf["frames"]
-        wp.launch(
-            kn.foot_points,
-            dim=(B, self._node_arrays["points"].shape[1]),
-            inputs=[
-                self._mesh.id,
-                self._fverts,
-                self._fnormals,
-                self._ffaces,
-                self._fadj,
-                self._node_arrays["points"],
-                cur[0],
-                cur[1],
-                self._grid_origin,
-                self._grid_cell,
-                self._grid_face,
-                self._grid_dist,
-                buf["batch"],
-                self._odometer,
-                self._node_arrays["areas"],
-                evaluate,
-                float(self.params.search_radius_mm),
-                int(fraction_reach),
-            ],
-            outputs=[self._cache, self._clearance, self._odometer_at, out["bary"], out["contact_face"]],
-            device=d,
-        )
+        a = self._node_arrays
+
+        def arguments(r0, r1):  # the rows r0:r1 (distinct increments: each writes its own entries)
+            rot, trans = buf["frames"][0][r0:r1], buf["frames"][1][r0:r1]
+            inputs = [self._mesh.id, self._fverts, self._fnormals, self._ffaces, self._fadj, a["points"], rot]
+            inputs += [trans, self._grid_origin, self._grid_cell, self._grid_face, self._grid_dist]
+            inputs += [buf["batch"][r0:r1], self._odometer, a["areas"], evaluate[r0:r1]]
+            inputs += [float(self.params.search_radius_mm), int(fraction_reach)]
+            return inputs, [self._cache, self._clearance, self._odometer_at, out["bary"], out["contact_face"]]
+
+        launch_split(kn.foot_points, (B, a["points"].shape[1]), arguments, d, split=split)
 
     def field_buffers(self, K: int) -> dict:
         """Per-pair output arrays (runs, K, N) of the field kernels (every entry of an evaluated run is
@@ -409,35 +396,21 @@ class ElasticFoundation:
     def launch_fields(self, poses, poses_prev, evaluate) -> list:
         """The field kernel for all runs at ``poses`` / ``poses_prev`` (warp arrays (runs, K) of vec6d) with
         the foot points of the last :meth:`launch_foot_points`; returns the output arrays (no sync)."""
-        import warp as wp
 
         from ..kernels.contact_fields import contact_fields
+        from ..warp_runtime import launch_split
 
         K = poses.shape[1]
         outs = self.field_buffers(K)
         a = self._node_arrays
-        wp.launch(
-            contact_fields,
-            dim=(self.runs, K, a["points"].shape[1]),
-            inputs=[
-                outs["contact_face"],
-                outs["bary"],
-                poses,
-                poses_prev,
-                self._fverts,
-                self._fnormals,
-                self._ffaces,
-                a["points"],
-                a["normals"],
-                a["areas"],
-                a["thickness"],
-                evaluate,
-                self._params,
-                self.params.law_id,
-            ],
-            outputs=outs["fields"],
-            device=self.device,
-        )
+
+        def arguments(k0, k1):  # the increments k0:k1 (each writes only its own entries)
+            inputs = [outs["contact_face"][:, k0:k1], outs["bary"][:, k0:k1], poses[:, k0:k1]]
+            inputs += [poses_prev[:, k0:k1], self._fverts, self._fnormals, self._ffaces, a["points"]]
+            inputs += [a["normals"], a["areas"], a["thickness"], evaluate, self._params, self.params.law_id]
+            return inputs, [x[:, k0:k1] for x in outs["fields"]]
+
+        launch_split(contact_fields, (self.runs, K, a["points"].shape[1]), arguments, self.device, axis=1)
         return outs["fields"]
 
     def fields(self, poses: np.ndarray, poses_prev: np.ndarray, *, run: int = 0) -> ContactFields:
