@@ -396,7 +396,6 @@ class ElasticFoundation:
     def launch_fields(self, poses, poses_prev, evaluate) -> list:
         """The field kernel for all runs at ``poses`` / ``poses_prev`` (warp arrays (runs, K) of vec6d) with
         the foot points of the last :meth:`launch_foot_points`; returns the output arrays (no sync)."""
-
         from ..kernels.contact_fields import contact_fields
         from ..warp_runtime import launch_split
 

@@ -2,9 +2,9 @@
 
 :func:`fit_cause` minimises the chi-square of the fitted measures over the cause's parameters with
 scipy's L-BFGS-B on the JAX gradient of the cause's surrogate (:meth:`~.model.TestModel.surrogate`, one
-cycle), and a compass search on its values where L-BFGS-B's line search fails at a kink
-(:func:`~.minimise.minimise`); the parameters' standard uncertainties come from L-BFGS-B's own curvature pairs (its inverse
-Hessian approximation, no extra evaluations). :func:`polish` refits it around the exact re-run of its
+cycle), and a compass search on its values where L-BFGS-B stalls at a kink (:func:`~.minimise.minimise`);
+the parameters' standard uncertainties come from L-BFGS-B's own curvature pairs (its inverse Hessian
+approximation, no extra evaluations). :func:`polish` refits it around the exact re-run of its
 extension (:func:`rerun`, every wear step), correcting the surrogate by the difference until the
 estimate stops moving. A cause without free parameters is evaluated by its exact re-run alone.
 
@@ -336,28 +336,28 @@ def fit_cause(ctx: FitContext, cause: Cause, x0=None, correction=None):
     # initial Hessian is the identity), which on a raw chi-square of thousands would jump to a bound
     count = {"n": 1}
 
-    def fg(u):
+    def scaled(u, grad: bool):
+        """The scaled chi-square (and its gradient) at ``u``, or None where the model refuses the point."""
         count["n"] += 1
         try:
-            v, g = evaluate(u, True)
-            if not (np.isfinite(v) and np.all(np.isfinite(g))):
+            v, g = evaluate(u, grad)
+            if not (np.isfinite(v) and (g is None or np.all(np.isfinite(g)))):
                 raise FloatingPointError("the chi-square or its gradient is not finite")
         except Exception as err:  # noqa: BLE001 (the contact solve refuses this point: lost contact, dislocation)
             if not is_model_failure(err):
                 raise
-            # a point the model cannot run is worse than any it can: the line search backs off from it
-            return 1e6 * (1.0 + float(np.sum(np.asarray(u) ** 2))), 2e6 * np.asarray(u, dtype=float)
-        return v / scale, g / scale
+            return None
+        return v / scale, None if g is None else g / scale
 
-    def f(u):
-        count["n"] += 1
-        try:
-            v = evaluate(u, False)[0]
-        except Exception as err:  # noqa: BLE001 (as in fg: a point the model refuses is worse than any)
-            if not is_model_failure(err):
-                raise
-            return np.inf
-        return v / scale if np.isfinite(v) else np.inf
+    def fg(u):
+        out = scaled(u, True)
+        if out is None:  # a point the model cannot run is worse than any it can: the line search backs off
+            return 1e6 * (1.0 + float(np.sum(np.asarray(u) ** 2))), 2e6 * np.asarray(u, dtype=float)
+        return out
+
+    def f(u):  # the values alone, for the compass search
+        out = scaled(u, False)
+        return np.inf if out is None else out[0]
 
     r, message = minimise(fg, f, u0, bounds, opts.max_iterations)
     return nom + r.x * typ, lbfgs_std(r, typ, scale), float(r.fun) * scale, count["n"], message
