@@ -204,17 +204,20 @@ values = [-1.8, -1.6, -1.4, -1.2, -1.0, -0.8, -0.6, -0.4, -0.2, 0.0, 0.2, 0.4, 0
 def _dies_once(values, base, outputs, device, marker=None, index_to_kill=None):
     """The warpwear run, except that the worker that first meets ``index_to_kill`` dies (os._exit)."""
     from warpwear.study.runner import warpwear_run
+    from warpwear.warp_runtime import cpu_threads
 
     if values.get("implant.position.ap_mm") == index_to_kill and not os.path.exists(marker):
         Path(marker).write_text("killed")
         os._exit(1)
+    if cpu_threads() != 1:  # [runner] threads_per_worker, in the worker that replaced the killed one too
+        raise RuntimeError(f"the worker splits its launches over {cpu_threads()} threads, not 1")
     return warpwear_run(values, base, outputs, device)
 
 
 def test_dask_study_survives_a_killed_worker_records_a_failing_run_and_resumes(tmp_path):
     """A 20-run study of real wear runs on a LocalCluster of 2 workers: a worker killed mid-study is
-    replaced and its run done again; the run that dislocates the joint is recorded as failed; the
-    table has every run."""
+    replaced (with the thread count of the others) and its run done again; the run that dislocates the
+    joint is recorded as failed; the table has every run."""
     pytest.importorskip("distributed")
     import cloudpickle
 

@@ -113,27 +113,33 @@ def _pool(n: int):
     return ThreadPoolExecutor(n, thread_name_prefix="warpwear-cpu")
 
 
-def launch_split(kernel, dim: tuple, arguments, device, *, axis: int = 0, split: bool = True) -> None:
+def launch_split(
+    kernel, dim: tuple, arguments, device, *, axis: int = 0, split: bool = True, min_work: int | None = None
+) -> None:
     """Launch ``kernel`` over ``dim``: ``arguments(r0, r1)`` gives ``(inputs, outputs)`` for the indices
-    ``r0:r1`` of the launch's ``axis`` (every array indexed by it sliced to them, the others whole). On the
+    ``r0:r1`` of the launch's ``axis`` (every array indexed by it sliced to them, the others whole), or a
+    dict of ``wp.launch`` keywords (an adjoint launch: ``adj_inputs``, ``adj_outputs``, ``adjoint``). On the
     CPU with more than one thread (:func:`cpu_threads`) and enough work, that axis is split into contiguous
     parts launched at once from a pool of threads (a Warp CPU launch runs natively without the GIL: two
     halves of a launch took 0.50x the time of one on a 2-core machine, the same bits). The kernel must
     write only to its own entries of the sliced arrays and to entries of the whole ones that no other part
     writes: each thread is then computed as in one launch, in the same order, and the results are the same
     to the bit. The first split launch of a kernel on a device is whole (it loads the module, which
-    threads must not race for). ``split=False`` launches it whole."""
+    threads must not race for). ``split=False`` launches it whole; ``min_work``: the fewest threads of a
+    launch that is split (default :data:`MIN_SPLIT_WORK`)."""
     import warp as wp
 
     dim = tuple(int(n) for n in dim)
     rows = dim[axis]
     n = cpu_threads() if str(device) == "cpu" else 1
-    parts = min(n, rows) if split and math.prod(dim) >= MIN_SPLIT_WORK else 1
+    least = MIN_SPLIT_WORK if min_work is None else min_work
+    parts = min(n, rows) if split and math.prod(dim) >= least else 1
 
     def launch(r0, r1):
-        inputs, outputs = arguments(r0, r1)
+        given = arguments(r0, r1)
+        kw = given if isinstance(given, dict) else {"inputs": given[0], "outputs": given[1]}
         shape = dim[:axis] + (r1 - r0,) + dim[axis + 1 :]
-        wp.launch(kernel, dim=shape, inputs=inputs, outputs=outputs, device=device)
+        wp.launch(kernel, dim=shape, device=device, **kw)
 
     if parts <= 1:
         return launch(0, rows)

@@ -34,21 +34,39 @@ def _jax():
     return jax
 
 
+#: The arguments of ``contact_fields_local`` indexed by the node (the axis of its launch split over the
+#: cores on the CPU) and which of their axes is the node's; the poses, rotations and parameters are shared
+_FIELD_SLICES = {
+    **dict.fromkeys(("face", "bary", "corners", "corner_normals"), 1),
+    **dict.fromkeys(("nodes", "node_normals", "node_areas", "node_thickness"), 0),
+    **dict.fromkeys(("penetration", "pressure", "contact_fraction", "normal_force", "friction_force"), 1),
+    **dict.fromkeys(("slip", "generalized_force"), 1),
+}
+
+#: The same for the wear density of a wear law (``kernels/wear.py::wear_kernels``): its parameters shared
+_WEAR_SLICES = {
+    **dict.fromkeys(("pressure", "pressure_prev", "fraction", "fraction_prev", "slip", "depth"), 1),
+    "cs": 0,
+}
+
+
 @functools.cache
 def kernels(K: int, N: int, block: int, law):
-    """The ``jax_kernel`` wrappers for a cycle of K increments and N nodes: the contact fields launched
-    ``block`` increments at a time, the wear density of the wear law ``law`` and the creep increment
-    (built once per shape)."""
+    """The differentiable Warp kernels of a cycle of K increments and N nodes, called from JAX: the contact
+    fields launched ``block`` increments at a time and the wear density of the wear law ``law``, their CPU
+    launches split over the cores by node (:mod:`warpwear.diff.split_kernel`), and the creep increment
+    (``jax_kernel``; built once per shape)."""
     import warp as wp
 
     from ..kernels.contact_fields import contact_fields_local
     from ..warp_runtime import init_warp
     from ..wear.laws.creep import increment_kernel
+    from .split_kernel import split_jax_kernel
 
     init_warp()
     return {
-        "fields": wp.jax_kernel(contact_fields_local, num_outputs=7, enable_backward=True, launch_dims=(block, N)),
-        "wear": wp.jax_kernel(law.kernels[1], num_outputs=1, enable_backward=True, launch_dims=(K, N)),
+        "fields": split_jax_kernel(contact_fields_local, 7, (block, N), 1, _FIELD_SLICES),
+        "wear": split_jax_kernel(law.kernels[1], 1, (K, N), 1, _WEAR_SLICES),
         "creep": wp.jax_kernel(increment_kernel(), num_outputs=1, enable_backward=True, launch_dims=(N,)),
     }
 

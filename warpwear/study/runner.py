@@ -185,7 +185,7 @@ def _run_dask(todo, evaluate, args, runner, done) -> None:
     try:
         from distributed import Client, as_completed
 
-        from ..warp_runtime import set_cpu_threads
+        from .dask_plugin import CpuThreads
     except ImportError as exc:  # pragma: no cover - the study extra is not installed
         from ..errors import ConfigError
 
@@ -198,8 +198,9 @@ def _run_dask(todo, evaluate, args, runner, done) -> None:
     else:
         cluster = _local_cluster(runner)
         client = Client(cluster)
-        # each of the cluster's processes splits a CPU launch over its own threads only, not every core
-        client.run(set_cpu_threads, runner.threads_per_worker)
+        # each of the cluster's processes splits a CPU launch over its own threads only, not every core,
+        # a worker started again after a crash too
+        client.register_plugin(CpuThreads(runner.threads_per_worker))
     try:
         futures = [
             client.submit(evaluate_runs, evaluate, chunk, *args, pure=False)
