@@ -158,3 +158,45 @@ def test_creep_step_reaches_the_target_depth():
         d = creep_between(p, h, start / 60.0, (start + n) / 60.0, c, 0.46)
         assert d.max() == pytest.approx(0.01, rel=1e-9)
     assert creep_cycles_to_depth(p, h, 0.0, 0.01, 1.0, CreepParams(enabled=False), 0.46) == np.inf
+
+
+def test_cycle_wear_split_over_threads_gives_the_same_bits(monkeypatch):
+    """The cross-shear and wear-per-cycle kernels (a thread per node looping over the increments) split
+    by node over 2 threads on the CPU: the cross-shear, principal direction, depth, sliding and mean
+    pressure of one thread to the bit, and the launches were split."""
+    import warpwear.warp_runtime as rt
+
+    rng = np.random.default_rng(3)
+    K, N = 60, 900  # 54,000 pairs: the work of a split launch
+    slip = rng.normal(size=(K, N, 3)) * [1.0, 1.0, 0.0]
+    p = np.abs(rng.normal(size=(K, N))) * (rng.random((K, N)) > 0.3)
+    fields, nodes = _Fields(slip, p), _Node(N)
+    widths = []
+    launch = rt.launch_split
+
+    def counted(kernel, dim, arguments, device, **kw):
+        widths.append(int(dim[0]))
+        return launch(kernel, dim, lambda r0, r1: (widths.append((r0, r1)), arguments(r0, r1))[1], device, **kw)
+
+    monkeypatch.setattr(rt, "launch_split", counted)
+    runs = {}
+    try:
+        for n in (1, 2, 2):
+            rt.set_cpu_threads(n)
+            cw = cycle_wear(fields, nodes, WearParams())
+            runs.setdefault(n, []).append(
+                [
+                    cw.cross_shear,
+                    cw.principal_direction,
+                    cw.depth_per_cycle_mm,
+                    cw.sliding_mm,
+                    cw.mean_pressure_MPa,
+                ]
+            )
+    finally:
+        rt.set_cpu_threads(None)
+    assert (0, N // 2) in widths and (N // 2, N) in widths  # split into two halves
+    assert 0.05 < np.median(runs[1][0][0]) < 0.5  # a real cross-shear field
+    for run in runs[2]:
+        for a, b in zip(runs[1][0], run, strict=True):
+            assert np.array_equal(a, b)

@@ -66,19 +66,15 @@ def principal_signs(p, slip, normals, device: str):
         import warp as wp
 
         from ..kernels.wear import cross_shear as kernel
+        from ..wear.compute import launch_per_node
 
         outs = [wp.empty(N, dtype=t, device=device) for t in (wp.float64, wp.vec3d, wp.float64, wp.float64)]
-        wp.launch(
-            kernel,
-            dim=N,
-            inputs=[
-                wp.array(np.asarray(slip), dtype=wp.vec3d, device=device),
-                wp.array(np.asarray(p), dtype=wp.float64, device=device),
-                wp.array(np.asarray(normals), dtype=wp.vec3d, device=device),
-            ],
-            outputs=outs,
-            device=device,
-        )
+        ins = [
+            wp.array(np.asarray(slip), dtype=wp.vec3d, device=device),
+            wp.array(np.asarray(p), dtype=wp.float64, device=device),
+            wp.array(np.asarray(normals), dtype=wp.vec3d, device=device),
+        ]
+        launch_per_node(kernel, np.shape(p), lambda c: ([c(a) for a in ins], [c(o) for o in outs]), device)
         return outs[1].numpy()
 
     p, slip, normals = sg(p), sg(slip), sg(normals)

@@ -31,6 +31,24 @@ class CycleWear:
     """Cycle-mean contact pressure [MPa], (N,) (the static load of the creep law)."""
 
 
+def launch_per_node(kernel, shape: tuple, arguments, device) -> None:
+    """Launch a kernel with a thread per node that loops over the K increments of its (K, N) arrays, split
+    by node over the cores on the CPU (:func:`~warpwear.warp_runtime.launch_split`, the same bits; split
+    where it has as much work, K x N, as a split launch of a thread per pair). ``arguments(cut)`` gives
+    ``(inputs, outputs)`` with ``cut`` applied to every array indexed by the node, (K, N) or (N, ...)."""
+    from ..warp_runtime import MIN_SPLIT_WORK, launch_split
+
+    K, N = (int(n) for n in shape)
+
+    def parts(r0, r1):
+        def cut(a):
+            return a[:, r0:r1] if a.ndim == 2 else a[r0:r1]
+
+        return arguments(cut)
+
+    launch_split(kernel, (N,), parts, device, min_work=max(1, MIN_SPLIT_WORK // max(K, 1)))
+
+
 def cycle_wear(fields, inlay, wear: WearParams, device: str = "cpu") -> CycleWear:
     """Cross-shear, wear depth per cycle, sliding and mean pressure of every node from the per-node
     contact fields of one cycle (:class:`~warpwear.contact.model.ContactFields`)."""
@@ -56,16 +74,21 @@ def cycle_wear(fields, inlay, wear: WearParams, device: str = "cpu") -> CycleWea
     principal = wp.empty(N, dtype=wp.vec3d, device=d)
     wpar = wp.empty(N, dtype=wp.float64, device=d)
     wperp = wp.empty(N, dtype=wp.float64, device=d)
-    wp.launch(cross_shear, dim=N, inputs=[slip, p, normals], outputs=[cs, principal, wpar, wperp], device=d)
+    launch_per_node(
+        cross_shear,
+        p.shape,
+        lambda c: ([c(slip), c(p), c(normals)], [c(x) for x in (cs, principal, wpar, wperp)]),
+        d,
+    )
     depth = wp.empty(N, dtype=wp.float64, device=d)
     sliding = wp.empty(N, dtype=wp.float64, device=d)
     pmean = wp.empty(N, dtype=wp.float64, device=d)
-    wp.launch(
+    params = wp.array(wear.as_array(), dtype=wp.float64, device=d)
+    launch_per_node(
         wear_per_cycle,
-        dim=N,
-        inputs=[slip, p, frac, cs, wp.array(wear.as_array(), dtype=wp.float64, device=d)],
-        outputs=[depth, sliding, pmean],
-        device=d,
+        p.shape,
+        lambda c: ([c(slip), c(p), c(frac), c(cs), params], [c(depth), c(sliding), c(pmean)]),
+        d,
     )
     return CycleWear(
         cross_shear=cs.numpy(),
