@@ -229,3 +229,25 @@ def test_a_cpu_launch_split_over_threads_gives_the_same_bits(model, iso1_result,
         for run in runs:
             for a, b in zip(one, run, strict=True):
                 assert np.array_equal(a, b), n
+
+
+def test_threads_fitting_at_once_share_the_cores_of_a_split_launch():
+    """``cpu_threads_shared(W)``: W threads launching at once split their launches over their share of the
+    threads (at least one each), and the setting before is restored after, an error inside too."""
+    import warpwear.warp_runtime as rt
+
+    try:
+        rt.set_cpu_threads(4)
+        with rt.cpu_threads_shared(2):
+            assert rt.cpu_threads() == 2
+            with rt.cpu_threads_shared(3):
+                assert rt.cpu_threads() == 1
+            assert rt.cpu_threads() == 2
+        assert rt.cpu_threads() == 4
+        rt.set_cpu_threads(None)
+        with pytest.raises(RuntimeError), rt.cpu_threads_shared(8):
+            assert rt.cpu_threads() == 1
+            raise RuntimeError("a fit failed")
+        assert rt._CPU_THREADS is None  # every core again
+    finally:
+        rt.set_cpu_threads(None)

@@ -11,7 +11,7 @@ import sys
 import tempfile
 import threading
 
-__all__ = ["init_warp", "resolve_device", "launch_split", "cpu_threads", "set_cpu_threads"]
+__all__ = ["init_warp", "resolve_device", "launch_split", "cpu_threads", "set_cpu_threads", "cpu_threads_shared"]
 
 
 @functools.cache
@@ -104,6 +104,22 @@ def cpu_threads() -> int:
         return max(1, len(os.sched_getaffinity(0)))
     except AttributeError:  # not Linux
         return max(1, os.cpu_count() or 1)
+
+
+@contextlib.contextmanager
+def cpu_threads_shared(workers: int):
+    """Within it, a split launch takes the cores shared among ``workers`` threads that launch at once
+    (``cpu_threads() // workers``, at least 1); restored after. Without it, two threads fitting causes on
+    a 2-core CPU would each split their launches over both cores, and the parts of one wait for the GIL
+    held by the other (the diagnosis example's fits took 47.6-49.8 s with every field launch from JAX
+    split, against 34.9-39.8 s whole; 2026-12-17)."""
+    global _CPU_THREADS
+    saved = _CPU_THREADS
+    set_cpu_threads(max(1, cpu_threads() // max(1, int(workers))))
+    try:
+        yield
+    finally:
+        _CPU_THREADS = saved
 
 
 @functools.cache

@@ -28,6 +28,7 @@ import time
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 
+from ..warp_runtime import cpu_threads_shared
 from .causes import CAUSES
 from .compare import compare
 from .decide import VERDICT_NAMED, VERDICT_NONE, VERDICT_UNEXPLAINED, Decision, decide
@@ -219,7 +220,7 @@ def fit_causes(bundle, ctx: FitContext, causes: dict, progress=None) -> list[Cau
             with lock:
                 free.append(context)
 
-    with ThreadPoolExecutor(workers) as pool:
+    with cpu_threads_shared(workers), ThreadPoolExecutor(workers) as pool:  # each fit its share of the cores
         return fits + list(pool.map(job, todo))
 
 
