@@ -53,6 +53,107 @@ def _annotated(func, params: list, names: list[str]):
     return func
 
 
+class _SplitLaunches:
+    """The forward and adjoint launches of one kernel from JAX, split along ``axis`` of the launch: the
+    bodies of the two ``jax_callable`` (their arguments: warp arrays of XLA's buffers)."""
+
+    def __init__(self, kernel, num_outputs: int, dims: tuple, axis: int, sliced: dict, min_work: int):
+        args = kernel.adj.args
+        self.kernel, self.dims, self.axis, self.sliced, self.min_work = kernel, dims, axis, sliced, min_work
+        self.names = [a.label for a in args]
+        self.types = [a.type for a in args]
+        self.n_out = num_outputs
+        self.n_in = len(args) - num_outputs
+        self.static = [i for i in range(self.n_in) if not _is_array(self.types[i])]
+        self.diff = [i for i in range(self.n_in) if i not in self.static]
+        missing = [n for n in self.names[self.n_in :] if n not in sliced]
+        if missing:
+            raise ValueError(f"split_jax_kernel: the outputs {missing} must be sliced along the launch axis")
+
+    def part(self, i: int, a, r0: int, r1: int):
+        """Argument ``i``'s part r0:r1 (whole where the launch is: no view to make in a launch of a small
+        model, or where it is shared)."""
+        name = self.names[i]
+        if not (name in self.sliced and (r0, r1) != (0, self.dims[self.axis])):
+            return a
+        return _cut(a, self.sliced[name], r0, r1)
+
+    def _launch(self, arguments, device) -> None:
+        from ..warp_runtime import launch_split
+
+        launch_split(self.kernel, self.dims, arguments, device, axis=self.axis, min_work=self.min_work)
+
+    def forward(self, *xs) -> None:
+        def arguments(r0, r1):
+            cut = [x if i in self.static else self.part(i, x, r0, r1) for i, x in enumerate(xs)]
+            return cut[: self.n_in], cut[self.n_in :]
+
+        self._launch(arguments, xs[self.diff[0]].device)
+
+    def backward(self, *xs) -> None:
+        n_in, n_args = self.n_in, len(self.names)
+        inputs, outputs = xs[:n_in], xs[n_in:n_args]
+        adj_out, adj_in = xs[n_args : n_args + self.n_out], xs[n_args + self.n_out :]
+        for g in adj_in:
+            g.zero_()
+        own: dict = {}  # the first index of a part -> (the shared adjoint, the part's buffer)
+
+        def arguments(r0, r1):
+            import warp as wp
+
+            grads = []
+            for i, g in zip(self.diff, adj_in, strict=True):
+                if self.names[i] in self.sliced or r0 == 0:
+                    grads.append(self.part(i, g, r0, r1))
+                else:
+                    buf = wp.zeros_like(g)
+                    own.setdefault(r0, []).append((g, buf))
+                    grads.append(buf)
+            for i in self.static:  # Warp takes an adjoint argument for every input: a scalar stands for it
+                grads.insert(i, inputs[i])
+            return {
+                "inputs": [x if i in self.static else self.part(i, x, r0, r1) for i, x in enumerate(inputs)],
+                "outputs": [self.part(n_in + j, y, r0, r1) for j, y in enumerate(outputs)],
+                "adj_inputs": grads,
+                "adj_outputs": [self.part(n_in + j, y, r0, r1) for j, y in enumerate(adj_out)],
+                "adjoint": True,
+            }
+
+        self._launch(arguments, inputs[self.diff[0]].device)
+        for r0 in sorted(own):  # in the order of the parts: the same sum on every run
+            for g, buf in own[r0]:
+                g_np = g.numpy()  # a view of the CPU array (parts exist on the CPU only)
+                g_np += buf.numpy()
+
+    def callables(self):
+        """The two ``warp.jax_callable``: forward (inputs -> outputs) and adjoint (inputs, outputs,
+        cotangents of the outputs -> cotangents of the array inputs)."""
+        import warp as wp
+
+        names, types, n_in = self.names, self.types, self.n_in
+
+        def forward(*xs):  # plain functions: jax_callable reads the signature given to them
+            self.forward(*xs)
+
+        def backward(*xs):
+            self.backward(*xs)
+
+        fwd = wp.jax_callable(_annotated(forward, types, names), num_outputs=self.n_out)
+        bwd_types = types + types[n_in:] + [types[i] for i in self.diff]
+        bwd_names = names + [f"adj_{n}" for n in names[n_in:]] + [f"adj_{names[i]}" for i in self.diff]
+        bwd = wp.jax_callable(_annotated(backward, bwd_types, bwd_names), num_outputs=len(self.diff))
+        return fwd, bwd
+
+    def adjoint_dims(self, xs) -> dict:
+        """The Warp shapes of the cotangents of the array inputs ``xs`` (their JAX shapes less the inner
+        dimensions of a vector or matrix type)."""
+        out = {}
+        for i in self.diff:
+            inner = len(getattr(self.types[i].dtype, "_shape_", ()))
+            out[f"adj_{self.names[i]}"] = tuple(xs[i].shape[: xs[i].ndim - inner])
+        return out
+
+
 def split_jax_kernel(
     kernel, num_outputs: int, launch_dims: tuple, axis: int, sliced: dict, *, min_work: int = MIN_WORK
 ):
@@ -67,98 +168,25 @@ def split_jax_kernel(
     from ..warp_runtime import init_warp
 
     init_warp()
-    args = kernel.adj.args
-    names = [a.label for a in args]
-    types = [a.type for a in args]
-    n_in = len(args) - num_outputs
-    static = [i for i in range(n_in) if not _is_array(types[i])]
-    diff = [i for i in range(n_in) if i not in static]
-    missing = [names[i] for i in range(n_in, len(args)) if names[i] not in sliced]
-    if missing:
-        raise ValueError(f"split_jax_kernel: the outputs {missing} must be sliced along the launch axis")
     dims = tuple(int(d) for d in launch_dims)
+    sp = _SplitLaunches(kernel, num_outputs, dims, axis, sliced, min_work)
+    fwd_call, bwd_call = sp.callables()
+    static = tuple(sp.static)
 
-    rows = dims[axis]
-
-    def part(name, a, r0, r1):  # whole where the launch is (no view to make: a launch of a small model)
-        return _cut(a, sliced[name], r0, r1) if name in sliced and (r0, r1) != (0, rows) else a
-
-    def launch(arguments, device):
-        from ..warp_runtime import launch_split
-
-        launch_split(kernel, dims, arguments, device, axis=axis, min_work=min_work)
-
-    def forward(*xs):
-        device = xs[diff[0]].device
-
-        def arguments(r0, r1):
-            cut = [
-                part(n, x, r0, r1) if i not in static else x
-                for i, (n, x) in enumerate(zip(names, xs, strict=True))
-            ]
-            return cut[:n_in], cut[n_in:]
-
-        launch(arguments, device)
-
-    def backward(*xs):
-        inputs, outputs = xs[:n_in], xs[n_in : len(args)]
-        adj_out = xs[len(args) : len(args) + num_outputs]
-        adj_in = xs[len(args) + num_outputs :]
-        for g in adj_in:
-            g.zero_()
-        device = inputs[diff[0]].device
-        own: dict = {}  # the first index of a part -> (the shared adjoint, the part's buffer)
-
-        def arguments(r0, r1):
-            grads = []
-            for i, g in zip(diff, adj_in, strict=True):
-                if names[i] in sliced or r0 == 0:
-                    grads.append(part(names[i], g, r0, r1))
-                else:
-                    buf = wp.zeros_like(g)
-                    own.setdefault(r0, []).append((g, buf))
-                    grads.append(buf)
-            for i in static:  # Warp takes an adjoint argument for every input: a scalar stands for its own
-                grads.insert(i, inputs[i])
-            return {
-                "inputs": [part(names[i], x, r0, r1) if i not in static else x for i, x in enumerate(inputs)],
-                "outputs": [part(names[n_in + j], y, r0, r1) for j, y in enumerate(outputs)],
-                "adj_inputs": grads,
-                "adj_outputs": [part(names[n_in + j], y, r0, r1) for j, y in enumerate(adj_out)],
-                "adjoint": True,
-            }
-
-        launch(arguments, device)
-        for r0 in sorted(own):  # in the order of the parts: the same sum on every run
-            for g, buf in own[r0]:
-                g_np = g.numpy()  # a view of the CPU array (parts exist on the CPU only)
-                g_np += buf.numpy()
-
-    fwd_call = wp.jax_callable(_annotated(forward, types, names), num_outputs=num_outputs)
-    adj_names = [f"adj_{names[i]}" for i in diff]
-    bwd_types = types[:n_in] + types[n_in:] + types[n_in:] + [types[i] for i in diff]
-    bwd_names = names + [f"adj_{n}" for n in names[n_in:]] + adj_names
-    bwd_call = wp.jax_callable(_annotated(backward, bwd_types, bwd_names), num_outputs=len(diff))
-
-    def warp_shape(i, value):
-        inner = len(getattr(types[i].dtype, "_shape_", ()))
-        return tuple(value.shape[: value.ndim - inner])
-
-    @functools.partial(jax.custom_vjp, nondiff_argnums=tuple(static))
+    @functools.partial(jax.custom_vjp, nondiff_argnums=static)
     def call(*xs):
         return tuple(fwd_call(*xs))
 
     def call_fwd(*xs):
         outs = tuple(fwd_call(*xs))
-        return outs, (tuple(xs[i] for i in diff), outs)
+        return outs, (tuple(xs[i] for i in sp.diff), outs)
 
     def call_bwd(*rest):
         statics, (values, outs), cot = rest[: len(static)], rest[len(static)], rest[len(static) + 1]
         xs = list(values)
         for i, v in zip(static, statics, strict=True):
             xs.insert(i, v)
-        out_dims = {f"adj_{names[i]}": warp_shape(i, xs[i]) for i in diff}
-        return tuple(bwd_call(*xs, *outs, *cot, output_dims=out_dims))
+        return tuple(bwd_call(*xs, *outs, *cot, output_dims=sp.adjoint_dims(xs)))
 
     call.defvjp(call_fwd, call_bwd)
     whole = wp.jax_kernel(kernel, num_outputs=num_outputs, enable_backward=True, launch_dims=dims)
