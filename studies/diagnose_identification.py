@@ -8,7 +8,7 @@ and diagnosed blind with the whole registry.
 
     python studies/diagnose_identification.py [--cases N] [--null N] [--outside N] [--seed S]
                                               [--out DIR] [--smoke] [--effects ...] [--device cpu]
-                                              [--jobs J] [--scan-read] [--shard I/N]
+                                              [--jobs J] [--scan-read] [--shard I/N] [--reverse]
 
 Resumable: every case is written to ``DIR/<effect>-<case>.json`` as soon as it is diagnosed (whole or not
 at all) and skipped when the study is run again; the table is made from every file in ``DIR``. Prints per
@@ -21,7 +21,9 @@ has about as many cases of each effect. ``--jobs J`` diagnoses J cases at once i
 own (each with its model cache, its causes fitted one at a time, BLAS and XLA held to one thread): the
 verdicts are those of the serial study, as every case depends on its seed only. ``--shard I/N`` takes
 every N-th case of the whole case-major list, starting at the I-th (0 <= I < N), so that N machines can
-share a study; their folders, merged, make the table of the whole.
+share a study; their folders, merged, make the table of the whole. Without fixed shards: ``--reverse`` runs
+the list from its end, and a case whose file has appeared in ``DIR`` since the start (copied there from
+the other machine) is skipped, so that two machines working from the two ends meet in the middle.
 --smoke: one case of three effects. Units: as warpwear.diagnose.
 """
 
@@ -122,6 +124,8 @@ class _Worker:
         from warpwear.io.files import write_json
 
         st = cls.state
+        if (out / f"{tag}-{c:03d}.json").is_file():  # diagnosed meanwhile by a machine sharing the study
+            return
         row = _run_case(effect, seed, out, st["cache"], st["generator"], st["cfg"], st["options"])
         write_json(out / f"{tag}-{c:03d}.json", row)
         print(
@@ -215,11 +219,16 @@ def main(argv=None) -> dict:
         "--scan-read", action="store_true", help="compare the maps as the scan chain reads them (DiagnoseOptions)"
     )
     ap.add_argument("--shard", default=None, help="I/N: every N-th case from the I-th (machines sharing a study)")
+    ap.add_argument(
+        "--reverse",
+        action="store_true",
+        help="from the end of the list (two machines sharing a study from its ends)",
+    )
     args = ap.parse_args(argv)
 
     args.out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
-    todo = _todo(args)
+    todo = _todo(args)[:: -1 if args.reverse else 1]
     if args.jobs > 1:
         _parallel(todo, args)
     else:

@@ -56,7 +56,8 @@ def test_solver_sweep_smoke():
 def test_identification_study_runs_case_major_and_resumes(tmp_path):
     """The identification study's cases come case-major (a study stopped early holds about as many cases of
     each effect), with the seeds of the serial study; its shards share the cases out, each case to one shard
-    whatever is already done; and a case already written is not run again."""
+    whatever is already done; and a case already written, or written by another machine since the start, is
+    not run again."""
     mod = _load("diagnose_identification")
     effects = ["none", "wear-factor", "slope"]
     args = mod.argparse.Namespace(effects=effects, cases=3, smoke=False, seed=7, out=tmp_path, shard=None)
@@ -70,6 +71,9 @@ def test_identification_study_runs_case_major_and_resumes(tmp_path):
     assert ("wear-factor", 1) not in [(t, c) for _, t, c, _ in mod._todo(args)]
     shard = mod._todo(mod.argparse.Namespace(**(vars(args) | {"shard": "1/4"})))
     assert shard == [item for item in shards[1] if item[1:3] != ("wear-factor", 1)]
+    mod._Worker.state = {}  # a case written meanwhile (by a machine sharing the study) is not run again:
+    mod._Worker.case("wear-factor", "wear-factor", 1, 7 + 1000 + 1, tmp_path)  # no model needed to skip it
+    assert (tmp_path / "wear-factor-001.json").read_text() == "{}"
 
 
 def test_identification_on_an_h100_agrees_with_the_cpu_case_by_case(tmp_path):
