@@ -259,3 +259,50 @@ def test_the_fits_compare_the_model_as_the_chain_reads_it_only_when_asked():
     np.testing.assert_allclose(model_map(pred, meas, on, "A"), 0.5 * pred.deviation_mm)
     np.testing.assert_array_equal(model_map(pred, meas, off, "A"), pred.deviation_mm)
     np.testing.assert_array_equal(model_map(pred, meas, on, "bundle"), pred.deviation_mm)
+
+
+def test_specimens_aligned_side_by_side_give_the_maps_of_one_at_a_time(monkeypatch):
+    """The example bundle's specimens aligned in threads of their own (each query on its share of the cores)
+    give every map, noise, plane covariance and read operator of one specimen at a time, to the bit."""
+    import dataclasses
+    from pathlib import Path
+
+    from warpwear.diagnose import load_bundle
+    from warpwear.diagnose.measurements import InlayGrid, deviation_maps
+    from warpwear.diagnose.scans import io
+
+    bundle = load_bundle(Path(__file__).resolve().parents[1] / "examples" / "iso14243-1-bench")
+    bundle = dataclasses.replace(bundle, scans=dict(list(bundle.scans.items())[:2]))
+    grid = InlayGrid.of(bundle.load_config())
+    outs = []
+    for at_once in (1, 2):
+        monkeypatch.setattr(io, "scan_threads", lambda n, k=at_once: (k, 1))
+        outs.append(deviation_maps(bundle, grid))
+    assert io.query_workers() == -1  # each thread's share ends with its specimen
+    (maps1, sig1, planes1, reads1), (maps2, sig2, planes2, reads2) = outs
+    assert list(maps1) == list(maps2) == list(bundle.scans)
+    for s in maps1:
+        assert np.array_equal(maps1[s], maps2[s], equal_nan=True) and np.array_equal(sig1[s], sig2[s])
+        assert all(np.array_equal(a, b) for a, b in zip(planes1[s], planes2[s], strict=True))
+        r1, r2 = reads1[s], reads2[s]
+        assert all(np.array_equal(getattr(r1, k), getattr(r2, k)) for k in ("rows", "cols", "values", "n"))
+
+
+def test_scan_threads_share_the_cores():
+    """Three specimens on two cores: two at a time, one query thread each; one at a time where the queries
+    are held to one thread (a study's process)."""
+    import os
+
+    from warpwear.diagnose.scans import io
+
+    at_once, each = io.scan_threads(3)
+    cores = len(os.sched_getaffinity(0))
+    assert at_once == min(3, cores) and each == max(1, cores // at_once) or cores == 1
+    io.set_query_workers(1)
+    try:
+        assert io.scan_threads(3) == (1, 1)
+        with io.thread_query_workers(4):
+            assert io.query_workers() == 4
+        assert io.query_workers() == 1
+    finally:
+        io.set_query_workers(-1)

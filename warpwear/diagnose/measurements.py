@@ -158,8 +158,8 @@ _HEIGHT = {"radius_mm": 1.2}
 """The surface-height read of the diagnosis' scan chain (:func:`~warpwear.diagnose.scans.surface_height`)."""
 
 
-def _scan_maps(bundle, model) -> tuple[dict, dict, dict, dict]:
-    """Each specimen's deviation map from its scans (NaN off the articulating surface), its noise, its
+def _specimen_maps(model, before, after, query_threads: int):
+    """One specimen's deviation map at the model's nodes (NaN off the articulating surface), its noise, its
     alignment's plane covariance and its chain's read operator (from the after-scan in the model frame)."""
     from .scans import (
         default_reference_mask,
@@ -168,28 +168,40 @@ def _scan_maps(bundle, model) -> tuple[dict, dict, dict, dict]:
         reference_plane_covariance,
         scan_deviation,
     )
+    from .scans.io import thread_query_workers
 
-    maps, noise, planes, reads = {}, {}, {}, {}
-    for spec, (before, after) in bundle.scans.items():
+    with thread_query_workers(query_threads):
         after_scan = load_scan(after)
         # the whole-inlay stage is a coarse alignment (the worn surface pulls on it); the plateau stage
         # sets the axial reference: a step below 1e-4 mm (a twohundredth of the scanner noise) is converged
         d = scan_deviation(
             load_scan(before),
             after_scan,
-            model.implant.inlay_mesh,
+            model.implant.inlay_mesh.copy(),  # a mesh of its own: trimesh fills its caches lazily
             model.nodes_xy,
             registration_options={"tol": 1e-4, "max_iterations": 200},
             alignment_options={"tol": 1e-4, "max_iterations": 200},
             height_options=_HEIGHT,
         )
-        maps[spec] = np.where(model.articulating_mask, d.deviation_mm, np.nan)
-        noise[spec] = float(d.noise_mm)
         placed = d.alignment.apply(after_scan)
         ref = placed.points[np.asarray(default_reference_mask(placed.points, placed.normals), dtype=bool)]
-        planes[spec] = reference_plane_covariance(ref, d.alignment.reference_rms_mm)
-        reads[spec] = height_read_operator(placed, model.nodes_xy, **_HEIGHT)
-    return maps, noise, planes, reads
+        plane = reference_plane_covariance(ref, d.alignment.reference_rms_mm)
+        read = height_read_operator(placed, model.nodes_xy, **_HEIGHT)
+    return np.where(model.articulating_mask, d.deviation_mm, np.nan), float(d.noise_mm), plane, read
+
+
+def _scan_maps(bundle, model) -> tuple[dict, dict, dict, dict]:
+    """Every specimen's :func:`_specimen_maps`, the specimens aligned side by side where the machine has
+    the cores (:func:`~.scans.io.scan_threads`; each specimen's result is the same either way)."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    from .scans.io import scan_threads
+
+    at_once, query_threads = scan_threads(len(bundle.scans))
+    with ThreadPoolExecutor(at_once) as pool:
+        jobs = {s: pool.submit(_specimen_maps, model, b, a, query_threads) for s, (b, a) in bundle.scans.items()}
+        done = {s: job.result() for s, job in jobs.items()}
+    return tuple({s: r[i] for s, r in done.items()} for i in range(4))
 
 
 def deviation_maps(bundle, model) -> tuple[dict, dict, dict, dict]:

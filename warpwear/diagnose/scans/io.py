@@ -7,7 +7,9 @@ Units: mm.
 from __future__ import annotations
 
 import os
+import threading
 from collections.abc import Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -24,6 +26,7 @@ from ..bundle import Bundle, check_scan_matches
 #: point's answer is the same for any number): -1, every core. A process among several on one machine sets
 #: it with :func:`set_query_workers` (``studies/diagnose_identification.py --jobs`` sets 1).
 _QUERY_WORKERS = -1
+_THREAD = threading.local()  # a thread's own share (:func:`thread_query_workers`)
 
 
 def set_query_workers(n: int) -> None:
@@ -33,8 +36,34 @@ def set_query_workers(n: int) -> None:
 
 
 def query_workers() -> int:
-    """Threads of the scans' nearest-neighbour queries (:func:`set_query_workers`)."""
-    return _QUERY_WORKERS
+    """Threads of the scans' nearest-neighbour queries: this thread's share where
+    :func:`thread_query_workers` set one, else :func:`set_query_workers`' number."""
+    return getattr(_THREAD, "workers", _QUERY_WORKERS)
+
+
+@contextmanager
+def thread_query_workers(n: int):
+    """Within the block, this thread's queries take ``n`` threads (scans aligned side by side share the
+    cores); the answers are the same for any number."""
+    before = getattr(_THREAD, "workers", None)
+    _THREAD.workers = int(n)
+    try:
+        yield
+    finally:
+        if before is None:
+            del _THREAD.workers
+        else:
+            _THREAD.workers = before
+
+
+def scan_threads(specimens: int) -> tuple[int, int]:
+    """(specimens aligned at once, query threads of each): every core shared among the specimens, one at a
+    time where the queries were held to one thread (a process among several on the machine)."""
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    if _QUERY_WORKERS == 1 or specimens <= 1 or cores <= 1:
+        return 1, _QUERY_WORKERS
+    at_once = min(specimens, cores)
+    return at_once, max(1, cores // at_once)
 
 
 __all__ = ["SCAN_SUFFIXES", "ScanAlignmentError", "ScanData", "estimate_normals", "load_scan", "load_bundle_scans"]
