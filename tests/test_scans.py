@@ -306,3 +306,22 @@ def test_scan_threads_share_the_cores():
         assert io.query_workers() == 1
     finally:
         io.set_query_workers(-1)
+
+
+def test_read_operators_are_made_on_first_use_as_height_read_operator_makes_them(after_worn):
+    """The scan chain's read operators of a diagnosis are made only where asked for (a diagnosis comparing
+    node by node never does), each the operator :func:`height_read_operator` gives, kept, and picklable."""
+    import pickle
+
+    from warpwear.diagnose.scans import ReadOperators, height_read_operator
+
+    xy = np.stack(np.meshgrid(np.linspace(-15, 15, 7), np.linspace(-25, 25, 9)), -1).reshape(-1, 2)
+    reads = ReadOperators({"S1": after_worn, "S2": after_worn}, xy, radius_mm=1.2)
+    assert len(reads) == 2 and list(reads) == ["S1", "S2"] and reads.get("S3") is None and not reads._made
+    direct = height_read_operator(after_worn, xy, radius_mm=1.2)
+    got = reads["S1"]
+    assert list(reads._made) == ["S1"] and reads["S1"] is got
+    for k in ("rows", "cols", "values"):
+        assert np.array_equal(getattr(got, k), getattr(direct, k))
+    again = pickle.loads(pickle.dumps(reads))
+    assert np.array_equal(again["S2"].values, direct.values)

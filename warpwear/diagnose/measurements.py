@@ -19,6 +19,7 @@ Units: mm, deg, N; wear rates mm^3 per million cycles; cycles as counts.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -90,10 +91,10 @@ class Measurements:
     map_planes: dict[str, tuple] = field(default_factory=dict)
     """Specimen -> (centre (2,) [mm], covariance (3, 3)) of the plane (height and tilt) its alignment leaves
     uncertain: the residuals allow for it (:mod:`.residuals`)."""
-    map_reads: dict[str, object] = field(default_factory=dict)
+    map_reads: Mapping[str, object] = field(default_factory=dict)
     """Specimen -> how its scan chain reads a depth field at the nodes
-    (:class:`~warpwear.diagnose.scans.ReadOperator`): with :attr:`~.model.DiagnoseOptions.scan_read` the
-    model's deviation is compared as the chain reads it."""
+    (:class:`~warpwear.diagnose.scans.ReadOperator`, made on first use: :class:`~.scans.ReadOperators`):
+    with :attr:`~.model.DiagnoseOptions.scan_read` the model's deviation is compared as the chain reads it."""
     gravimetry: object = None
     """The :class:`~warpwear.diagnose.gravimetry.GravimetryResult`."""
     held_out_specimen: str | None = None
@@ -160,14 +161,9 @@ _HEIGHT = {"radius_mm": 1.2}
 
 def _specimen_maps(model, before, after, query_threads: int):
     """One specimen's deviation map at the model's nodes (NaN off the articulating surface), its noise, its
-    alignment's plane covariance and its chain's read operator (from the after-scan in the model frame)."""
-    from .scans import (
-        default_reference_mask,
-        height_read_operator,
-        load_scan,
-        reference_plane_covariance,
-        scan_deviation,
-    )
+    alignment's plane covariance and its after-scan in the model frame (from which its chain's read operator
+    is made where it is used)."""
+    from .scans import default_reference_mask, load_scan, reference_plane_covariance, scan_deviation
     from .scans.io import thread_query_workers
 
     with thread_query_workers(query_threads):
@@ -186,8 +182,7 @@ def _specimen_maps(model, before, after, query_threads: int):
         placed = d.alignment.apply(after_scan)
         ref = placed.points[np.asarray(default_reference_mask(placed.points, placed.normals), dtype=bool)]
         plane = reference_plane_covariance(ref, d.alignment.reference_rms_mm)
-        read = height_read_operator(placed, model.nodes_xy, **_HEIGHT)
-    return np.where(model.articulating_mask, d.deviation_mm, np.nan), float(d.noise_mm), plane, read
+    return np.where(model.articulating_mask, d.deviation_mm, np.nan), float(d.noise_mm), plane, placed
 
 
 def _scan_maps(bundle, model) -> tuple[dict, dict, dict, dict]:
@@ -195,13 +190,15 @@ def _scan_maps(bundle, model) -> tuple[dict, dict, dict, dict]:
     the cores (:func:`~.scans.io.scan_threads`; each specimen's result is the same either way)."""
     from concurrent.futures import ThreadPoolExecutor
 
+    from .scans import ReadOperators
     from .scans.io import scan_threads
 
     at_once, query_threads = scan_threads(len(bundle.scans))
     with ThreadPoolExecutor(at_once) as pool:
         jobs = {s: pool.submit(_specimen_maps, model, b, a, query_threads) for s, (b, a) in bundle.scans.items()}
         done = {s: job.result() for s, job in jobs.items()}
-    return tuple({s: r[i] for s, r in done.items()} for i in range(4))
+    maps, noise, planes, placed = ({s: r[i] for s, r in done.items()} for i in range(4))
+    return maps, noise, planes, ReadOperators(placed, model.nodes_xy, **_HEIGHT)
 
 
 def deviation_maps(bundle, model) -> tuple[dict, dict, dict, dict]:

@@ -31,10 +31,11 @@ from .align import (
 from .deviation import ScanDeviation, deviation_map, scan_deviation, scan_noise_estimate, surface_height
 from .icp import DOF_NAMES, ICPInfo, icp, rotation_angle_deg
 from .io import SCAN_SUFFIXES, ScanAlignmentError, ScanData, estimate_normals, load_bundle_scans, load_scan
-from .read import ReadOperator, height_read_operator
+from .read import ReadOperator, ReadOperators, height_read_operator
 
 __all__ = [
     "ReadOperator",
+    "ReadOperators",
     "height_read_operator",
     "SCAN_SUFFIXES",
     "DOF_NAMES",

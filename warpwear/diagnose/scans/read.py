@@ -28,6 +28,8 @@ Units: mm.
 
 from __future__ import annotations
 
+import threading
+from collections.abc import Mapping
 from dataclasses import dataclass
 
 import numpy as np
@@ -36,7 +38,7 @@ from scipy.spatial import Delaunay, cKDTree
 from .deviation import plane_is_posed
 from .io import ScanData, query_workers
 
-__all__ = ["ReadOperator", "height_read_operator"]
+__all__ = ["ReadOperator", "ReadOperators", "height_read_operator"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -134,3 +136,34 @@ def height_read_operator(
     H = (W.tocsr() @ P.tocsr()).tocoo()
     keep = np.abs(H.data) > 1e-12
     return ReadOperator(H.row[keep].astype(np.int64), H.col[keep].astype(np.int64), H.data[keep], N)
+
+
+class ReadOperators(Mapping):
+    """Specimen -> its scan chain's :class:`ReadOperator`, each made by :func:`height_read_operator` on first
+    use (only a diagnosis that reads the model as scanned uses them: 0.2-0.3 s of CPU a specimen spared
+    where none does) from the specimen's after-scan in the model frame, and kept; thread-safe (fits in threads
+    ask at once)."""
+
+    def __init__(self, scans: Mapping[str, ScanData], nodes_xy: np.ndarray, **options):
+        self._scans, self._nodes, self._options = dict(scans), np.asarray(nodes_xy), options
+        self._made: dict[str, ReadOperator] = {}
+        self._lock = threading.Lock()
+
+    def __getitem__(self, spec: str) -> ReadOperator:
+        with self._lock:
+            if spec not in self._made:
+                self._made[spec] = height_read_operator(self._scans[spec], self._nodes, **self._options)
+            return self._made[spec]
+
+    def __iter__(self):
+        return iter(self._scans)
+
+    def __len__(self) -> int:
+        return len(self._scans)
+
+    def __getstate__(self) -> dict:
+        return {k: v for k, v in self.__dict__.items() if k != "_lock"}
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        self._lock = threading.Lock()
