@@ -76,6 +76,29 @@ def test_identification_study_runs_case_major_and_resumes(tmp_path):
     assert (tmp_path / "wear-factor-001.json").read_text() == "{}"
 
 
+def test_identification_table_per_effect_of_two_runs(tmp_path, capsys):
+    """``compare_identification.py --table``: per effect, the cases both runs hold and how many each named
+    and recovered, counted from the case files (one case changed to a miss in the second run is counted
+    there alone)."""
+    import json
+    import shutil
+
+    root = Path(__file__).resolve().parents[1] / "docs"
+    mod = _load("compare_identification")
+    other = tmp_path / "other"
+    shutil.copytree(root / "identification-h100", other)
+    row = json.loads((other / "fluid-uptake-002.json").read_text())
+    row |= {"identified": False, "recovered": False}
+    (other / "fluid-uptake-002.json").write_text(json.dumps(row))
+    out = mod.main([str(root / "identification"), str(other), "--table"])
+    table = {r["effect"]: r for r in out["table"]}
+    assert sum(r["cases"] for r in table.values()) == 8
+    fu = table["fluid-uptake"]
+    assert fu["identified_a"] == fu["cases"] and fu["identified_b"] == fu["cases"] - 1
+    assert fu["recovered_b"] == fu["recovered_a"] - 1
+    assert "| fluid-uptake |" in capsys.readouterr().out
+
+
 def test_identification_on_an_h100_agrees_with_the_cpu_case_by_case(tmp_path):
     """The H100 shard of the identification study (docs/identification-h100/) has the CPU's verdicts, named
     causes and fitted values (1e-4); a case whose verdict or fitted value is changed is found."""
