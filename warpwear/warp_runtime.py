@@ -96,14 +96,19 @@ def set_cpu_threads(n: int | None) -> None:
     _CPU_THREADS = None if n is None else max(1, int(n))
 
 
-def cpu_threads() -> int:
-    """Threads of a split CPU launch (:func:`set_cpu_threads`)."""
-    if _CPU_THREADS is not None:
-        return _CPU_THREADS
+def usable_cores() -> int:
+    """The cores this process may run on (its affinity on Linux, else the machine's count)."""
     try:
         return max(1, len(os.sched_getaffinity(0)))
     except AttributeError:  # not Linux
         return max(1, os.cpu_count() or 1)
+
+
+def cpu_threads() -> int:
+    """Threads of a split CPU launch (:func:`set_cpu_threads`; default :func:`usable_cores`)."""
+    if _CPU_THREADS is not None:
+        return _CPU_THREADS
+    return usable_cores()
 
 
 @contextlib.contextmanager

@@ -29,7 +29,6 @@ Units: mm, N, MPa, rad inside.
 from __future__ import annotations
 
 import functools
-import os
 from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
@@ -37,6 +36,7 @@ from scipy.linalg import cho_solve
 
 from ..contact.model import ContactEvaluation, ContactFields, ContactParams, ElasticFoundation
 from ..geometry.surface import FemurSurface, InlaySurface
+from ..warp_runtime import usable_cores
 from .blocks import FlexibilityBlocks
 from .elastic import ElasticInlay
 from .lcp import solve_banded
@@ -48,7 +48,7 @@ __all__ = ["FiniteElementInlay"]
 
 #: Threads that solve the increments' contact problems of an evaluation (``_solve_rows``), at least
 #: ``_ROWS_PER_THREAD`` increments each (the sequential start evaluates one increment at a time).
-_THREADS = min(8, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1)
+_THREADS = min(8, usable_cores())
 _ROWS_PER_THREAD = 8
 
 

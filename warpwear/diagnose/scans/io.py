@@ -59,7 +59,9 @@ def thread_query_workers(n: int):
 def scan_threads(specimens: int) -> tuple[int, int]:
     """(specimens aligned at once, query threads of each): every core shared among the specimens, one at a
     time where the queries were held to one thread (a process among several on the machine)."""
-    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    from ...warp_runtime import usable_cores
+
+    cores = usable_cores()
     if _QUERY_WORKERS == 1 or specimens <= 1 or cores <= 1:
         return 1, _QUERY_WORKERS
     at_once = min(specimens, cores)
