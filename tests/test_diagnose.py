@@ -259,6 +259,9 @@ def test_diagnose_cli_refuses_an_unknown_cause():
     with pytest.raises(SystemExit) as e:
         main(["diagnose", str(bundle), "--cause", "gremlins"])
     assert e.value.code == 2
+    with pytest.raises(SystemExit) as e:
+        main(["diagnose", str(bundle), "--workers", "-1"])
+    assert e.value.code == 2
 
 
 def test_example_bundle_is_valid_and_synthetic():
@@ -284,7 +287,7 @@ def test_bench_diagnose_smoke(cache, capsys):
     spec = importlib.util.spec_from_file_location("bench_diagnose", path)
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
-    out = mod.main(["--smoke"], cache=cache)
+    out = mod.main(["--smoke", "--workers", "2"], cache=cache)  # two threads: the path of a machine with cores
     printed = capsys.readouterr().out
     for stage in ("nominal model:", "fitting 2 causes", "  wear-factor", "deciding:"):
         assert stage in printed, (stage, printed)
@@ -293,9 +296,10 @@ def test_bench_diagnose_smoke(cache, capsys):
     assert {"nominal_model", "fits", "extension", "total"} <= set(out["stages_s"])
 
 
-def test_causes_are_fitted_one_at_a_time_on_a_cuda_device():
+def test_causes_are_fitted_one_at_a_time_on_a_cuda_device(monkeypatch):
     """Warp's current stream is per device, not per thread: on a CUDA device the fits run one at a time
-    (two at once failed on an H200); on the CPU as many as the options ask, never more than the causes."""
+    (two at once failed on an H200); on the CPU as many as the options ask, never more than the causes, and
+    where they leave it to the machine (0) one below four cores and two from four."""
     from warpwear.diagnose.engine import fit_workers
     from warpwear.diagnose.model import DiagnoseOptions
 
@@ -304,3 +308,13 @@ def test_causes_are_fitted_one_at_a_time_on_a_cuda_device():
     assert fit_workers(opts, "cpu", 10) == 3
     assert fit_workers(opts, "cpu", 2) == 2
     assert fit_workers(opts, None, 0) == 1
+    from warpwear.diagnose import engine
+    from warpwear.errors import ConfigError
+
+    for cores, expected in ((1, 1), (2, 1), (3, 1), (4, 2), (16, 2)):
+        monkeypatch.setattr(engine, "usable_cores", lambda n=cores: n)
+        assert fit_workers(DiagnoseOptions(), "cpu", 10) == expected, cores
+    assert fit_workers(DiagnoseOptions(), "cuda:0", 10) == 1
+    for bad in (-1, 1.5):
+        with pytest.raises(ConfigError, match="workers"):
+            DiagnoseOptions(workers=bad)

@@ -229,6 +229,9 @@ def diagnose(
         "--scan-read/--node-read",
         help="Compare the deviation maps as the scan chain reads them (its plane fits), or node by node.",
     ),
+    workers: int = typer.Option(
+        0, "--workers", min=0, help="Causes fitted at once on the CPU (0: one below four cores, else two)."
+    ),
     *,
     ctx: dict,
 ) -> None:
@@ -253,7 +256,7 @@ def diagnose(
         f"{len(b.test.wear_specimens)} wear specimens"
     )
 
-    opts = DiagnoseOptions(scan_read=scan_read)
+    opts = DiagnoseOptions(scan_read=scan_read, workers=workers)
     d = run_diagnose(b, causes=cause or None, options=opts, device=device, progress=typer.echo)
     folder = write_report(d, target)
     typer.echo(

@@ -6,8 +6,8 @@
    the gravimetric wear rate, the deviation map, each against its uncertainty.
 2. Every applicable cause of the registry (:mod:`warpwear.diagnose.causes`) is fitted to the measures
    that are not held out, by L-BFGS-B on the JAX gradient of the chi-square of the cause's surrogate
-   (:mod:`.fit`), two causes at a time in threads of their own on the CPU and one at a time on a CUDA
-   device (:func:`fit_workers`); a cause whose evaluation fails is ranked last with its error.
+   (:mod:`.fit`), in threads of their own on a CPU with cores to spare (one at a time on two cores and on a
+   CUDA device: :func:`fit_workers`); a cause whose evaluation fails is ranked last with its error.
 3. The causes are ranked by the Bayesian information criterion ``BIC = chi2 + k ln n`` (k parameters,
    n fitted residuals) and the verdict is decided (:mod:`.decide`: "no significant discrepancy", "named"
    or "not explained by any candidate").
@@ -28,7 +28,7 @@ import time
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 
-from ..warp_runtime import cpu_threads_shared
+from ..warp_runtime import cpu_threads_shared, usable_cores
 from .causes import CAUSES
 from .compare import compare
 from .decide import VERDICT_NAMED, VERDICT_NONE, VERDICT_UNEXPLAINED, Decision, decide
@@ -167,8 +167,16 @@ def prepare(bundle, opts: DiagnoseOptions, device=None, cache=None, progress=Non
     return ctx, seconds
 
 
+#: The fewest cores of a process that fits two causes at once when the options leave it to the machine
+#: (``workers = 0``): below it, the second thread's own compilations and its share of the GIL cost more than
+#: it gains (the README's example on the 2-core CPU, 2026-12-17: fits 24.8 and 28.7 s with two threads
+#: against 21.6 and 24.7 s with one, the same fitted values to the bit; four is a lead, not measured).
+AUTO_TWO_WORKERS_CORES = 4
+
+
 def fit_workers(opts: DiagnoseOptions, device: str | None, causes: int) -> int:
-    """Threads fitting causes at once: ``opts.workers`` on the CPU, one on a CUDA device. Warp's current
+    """Threads fitting causes at once: ``opts.workers`` on the CPU (0: two where the process has
+    :data:`AUTO_TWO_WORKERS_CORES` cores or more, else one), one on a CUDA device. Warp's current
     stream is the device's, not the thread's: while one thread's field kernels run inside XLA on XLA's
     stream (an FFI call, captured into XLA's CUDA graph), another thread's solver launches its own graph
     on that same stream and both fail (measured on an H200, jax 0.11.2, warp 1.20.1, 2026-12-17:
@@ -176,7 +184,8 @@ def fit_workers(opts: DiagnoseOptions, device: str | None, causes: int) -> int:
     process)."""
     if str(device or "cpu").startswith("cuda"):
         return 1
-    return max(1, min(opts.workers, causes))
+    workers = opts.workers or (2 if usable_cores() >= AUTO_TWO_WORKERS_CORES else 1)
+    return max(1, min(workers, causes))
 
 
 def fit_causes(bundle, ctx: FitContext, causes: dict, progress=None) -> list[CauseFit]:

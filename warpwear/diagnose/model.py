@@ -78,10 +78,17 @@ class DiagnoseOptions:
     are as far from the model as the refined model is; a converged or real test lies near 1 to 2)."""
     cache_modes: bool = True
     """Keep the measured modes on disk (:func:`~.discretisation.cached_modes`)."""
-    workers: int = 2
+    workers: int = 0
     """Threads fitting causes at once on the CPU, each with a solver and compiled objectives of its own (the
     results do not depend on it: every fit starts from the same solver state); one on a CUDA device
-    (:func:`~.engine.fit_workers` says why)."""
+    (:func:`~.engine.fit_workers` says why). 0: chosen from the process's cores (one below four cores: on
+    the 2-core CPU two threads fitted the README's example in 24.8 and 28.7 s against 21.6 and 24.7 s for
+    one, each thread compiling its own objectives; two from four cores, a lead not measured)."""
+
+    def __post_init__(self):
+        if int(self.workers) != self.workers or self.workers < 0:
+            raise ConfigError(f"diagnose workers = {self.workers!r}: give a whole number >= 1, or 0 (automatic)")
+
     pair_of_causes: bool = True
     """Where the best cause leaves a misfit, fit it together with the second (two effects at once)."""
 
