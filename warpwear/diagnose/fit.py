@@ -384,17 +384,21 @@ def evaluate_cause(ctx: FitContext, cause: Cause) -> CauseFit:
 def polish(ctx: FitContext, fit: CauseFit, notes: list) -> tuple[CauseFit, Prediction | None]:
     """Refit ``fit`` with its surrogate corrected by the exact re-run at the current estimate, until the
     estimate stops moving (2 % of a typical size), and rank it by its exact re-run; returns (fit, exact
-    prediction). Where a re-run fails, the note says so and the fit keeps its surrogate ranking (and no
-    prediction: it cannot be named)."""
+    prediction). Where the first re-run fails, the note says so and the fit keeps its surrogate ranking
+    (and no prediction: it cannot be named); where a later one fails (a refit moved the estimate to where
+    the coarse model loses its equilibrium), the fit is ranked on the last re-run that ran, and the note
+    says so."""
     cause = fit.cause
     if fit.exact and fit.prediction is not None:
         return fit, fit.prediction
     typ = np.array([p.typical for p in cause.parameters])
     x, std, evals = fit.x, fit.std, 0
+    ran = None  # (x, std, exact prediction) of the last re-run that ran
     try:
         for _ in range(3 if len(typ) else 0):  # nothing to refit without parameters: its exact re-run only
             surr = _with(ctx.model.surrogate(cause, x), cause, x, ctx.tau, None)
             ex = rerun(ctx.model, cause, x, ctx.tau)
+            ran = (x, std, ex)
             corr = {k: np.asarray(getattr(ex, k)) - np.asarray(getattr(surr, k)) for k in _FIELDS}
             x_new, std, _, n_ev, _ = fit_cause(ctx, cause, x0=x, correction=corr)
             evals += n_ev
@@ -404,11 +408,17 @@ def polish(ctx: FitContext, fit: CauseFit, notes: list) -> tuple[CauseFit, Predi
                 break
         extended = rerun(ctx.model, cause, x, ctx.tau)
     except Exception as err:  # noqa: BLE001 (reported: the others go on)
+        if ran is None:
+            notes.append(
+                f"the exact re-run of {cause.name} near {cause.describe(x)} failed ({describe_failure(err)}): "
+                "it is ranked on its surrogate fit and cannot be named"
+            )
+            return dataclasses.replace(fit, failed=f"exact re-run failed: {describe_failure(err)}"), None
         notes.append(
-            f"the exact re-run of {cause.name} near {cause.describe(x)} failed ({describe_failure(err)}): it "
-            "is ranked on its surrogate fit and cannot be named"
+            f"the exact re-run of {cause.name} near {cause.describe(x)}, where its refit moved, failed "
+            f"({describe_failure(err)}): it is ranked on its last exact re-run, at {cause.describe(ran[0])}"
         )
-        return dataclasses.replace(fit, failed=f"exact re-run failed: {describe_failure(err)}"), None
+        x, std, extended = ran
     ext_chi = ctx.chi2(extended)
     chi_total = sum(c for c, _ in ext_chi.values())
     bic = chi_total + cause.degrees_of_freedom * np.log(ctx.n_fit)
