@@ -84,13 +84,12 @@ class DiagnoseOptions:
     (:func:`~.engine.fit_workers` says why). 0: chosen from the process's cores (one below four cores: on
     the 2-core CPU two threads fitted the README's example in 24.8 and 28.7 s against 21.6 and 24.7 s for
     one, each thread compiling its own objectives; two from four cores, a lead not measured)."""
+    pair_of_causes: bool = True
+    """Where the best cause leaves a misfit, fit it together with the second (two effects at once)."""
 
     def __post_init__(self):
         if int(self.workers) != self.workers or self.workers < 0:
             raise ConfigError(f"diagnose workers = {self.workers!r}: give a whole number >= 1, or 0 (automatic)")
-
-    pair_of_causes: bool = True
-    """Where the best cause leaves a misfit, fit it together with the second (two effects at once)."""
 
 
 @dataclass
