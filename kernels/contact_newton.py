@@ -50,7 +50,7 @@ from .contact_pair import (
 
 wp.set_module_options({"enable_backward": False})
 
-__all__ = ["pose_frames", "contact_newton", "foot_points", "advance_odometer", "node_moved"]
+__all__ = ["pose_frames", "contact_newton", "foot_points", "leave_out_far", "advance_odometer", "node_moved"]
 
 
 #: ``contact_face`` of a pair beyond the reach of any contact (foot_points with ``fraction_reach``).
@@ -278,6 +278,56 @@ def foot_points(
         # the field kernel still measures the (positive) clearance for the contact-area fraction
         bary_out[run, k, i] = clamp_barycentric(foot.bary)
         contact_face[run, k, i] = -(f + 2)
+
+
+@wp.func
+def measured_far(f: int, gap: wp.float64, area: wp.float64) -> int:
+    """1 where a projected pair (face ``f`` >= 0) has a measured clearance ``gap`` [mm] beyond the reach of
+    its contact fraction: half its cell's side (``area`` [mm^2]), the foot kernel's margin and float32
+    rounding added."""
+    reach = wp.float64(0.5) * wp.sqrt(area) + FAR_MARGIN_MM + wp.float64(1.0e-6) * wp.abs(gap)
+    if f >= 0 and gap > reach:
+        return 1
+    return 0
+
+
+@wp.kernel
+def leave_out_far(
+    face: wp.array2d(dtype=wp.int32),
+    bary: wp.array2d(dtype=wp.vec3d),
+    clearance: wp.array3d(dtype=wp.float32),
+    node_areas: wp.array2d(dtype=wp.float64),
+    run: int,
+    first: int,
+    # outputs
+    face_out: wp.array2d(dtype=wp.int32),
+    bary_out: wp.array2d(dtype=wp.vec3d),
+):
+    """The foot points of :func:`foot_points` (``fraction_reach``, one run's (increments, nodes)) for the
+    differentiable field kernel, launch over (increments, nodes). Pairs beyond any contact are FAR_FIELD
+    (not projected: the field kernel and its adjoint take their sliding only): those the foot kernel bounds
+    so, and the projected ones whose gap measured there (``clearance``) exceeds the reach of their contact
+    fraction (:func:`measured_far`), which carry no load in a neighbourhood of these poses (their gap in
+    ``bary[0]``). A pair that is so at the increment before as well (cyclically) carries no load over the
+    interval, where its sliding enters nothing (the wear and the cross-shear weigh it by the pressure at
+    either end): it is left out altogether (-1, no face), like a pair beyond the search radius. The launch
+    covers the increments from ``first`` on (a part of a split launch)."""
+    k, i = wp.tid()
+    k = k + first
+    kp = (k + face.shape[0] - 1) % face.shape[0]
+    f = face[k, i]
+    gap = wp.float64(clearance[run, k, i])
+    measured = measured_far(f, gap, node_areas[run, i])
+    far_prev = measured_far(face[kp, i], wp.float64(clearance[run, kp, i]), node_areas[run, i])
+    if (measured == 1 or f == FAR_FIELD) and (far_prev == 1 or face[kp, i] == FAR_FIELD):
+        face_out[k, i] = -1
+        bary_out[k, i] = wp.vec3d()
+    elif measured == 1:
+        face_out[k, i] = FAR_FIELD
+        bary_out[k, i] = wp.vec3d(gap, wp.float64(0.0), wp.float64(0.0))
+    else:
+        face_out[k, i] = f
+        bary_out[k, i] = bary[k, i]
 
 
 @wp.kernel

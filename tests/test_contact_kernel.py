@@ -251,3 +251,41 @@ def test_threads_fitting_at_once_share_the_cores_of_a_split_launch():
         assert rt._CPU_THREADS is None  # every core again
     finally:
         rt.set_cpu_threads(None)
+
+
+def test_the_field_kernel_s_foot_points_leave_out_what_carries_no_load(model, iso1_result):
+    """``field_foot_points`` (the Warp kernel ``leave_out_far``) applies the rule of the differentiable
+    cycle to the foot kernel's output, as this NumPy statement of it does, to the bit and with one thread
+    or two: a projected pair whose measured clearance exceeds half its cell's side (plus the margin and
+    float32 rounding) is FAR_FIELD with its gap in ``bary[0]``; a pair FAR_FIELD at its increment and at the
+    one before (cyclically) is left out (-1, no coordinates)."""
+    from warpwear.kernels.contact_newton import FAR_FIELD, FAR_MARGIN_MM
+
+    import warpwear.warp_runtime as rt
+
+    poses = iso1_result.solution.poses
+    K = len(poses)
+    got = {}
+    try:
+        for n in (1, 2):
+            rt.set_cpu_threads(n)
+            model.reset()
+            got[n] = model.field_foot_points(poses)
+            raw = model.field_buffers(K)
+            face, bary = raw["contact_face"].numpy()[0].copy(), raw["bary"].numpy()[0].copy()
+            gap = model._clearance.numpy()[0][:K].astype(np.float64)
+    finally:
+        rt.set_cpu_threads(None)
+    areas = model.inlay.areas
+    measured = (face >= 0) & (gap > 0.5 * np.sqrt(areas) + float(FAR_MARGIN_MM) + 1.0e-6 * np.abs(gap))
+    face[measured] = FAR_FIELD
+    bary[measured] = 0.0
+    bary[measured, 0] = gap[measured]
+    far = face == FAR_FIELD
+    idle = far & np.roll(far, 1, axis=0)
+    face[idle] = -1
+    bary[idle] = 0.0
+    for n in (1, 2):
+        assert np.array_equal(got[n][0], face) and np.array_equal(got[n][1], bary), n
+    # the rule has work to do here: pairs marked, pairs left out, pairs projected
+    assert (measured & ~idle).sum() > 100 and idle.sum() > 1000 and (face >= 0).sum() > 1000

@@ -337,10 +337,24 @@ class ElasticFoundation:
         out = self.field_buffers(K)
         return out["contact_face"][run], out["bary"][run]
 
-    def measured_clearance(self, *, run: int = 0) -> np.ndarray:
-        """(K, N) lower bounds of the clearance [mm] of the pairs of ``run`` as the caches hold them (those
-        projected by the last :meth:`foot_points` measured there: their gap at its poses)."""
-        return self._clearance.numpy()[run].astype(np.float64)
+    def field_foot_points(self, poses: np.ndarray, *, run: int = 0) -> tuple[np.ndarray, np.ndarray]:
+        """Foot faces (K, N) and barycentric coordinates (K, N, 3) of ``run`` at ``poses`` for the field kernel
+        of the differentiable cycle, as new host arrays: :meth:`foot_points` with ``fraction_reach``, the
+        pairs beyond the reach of contact marked FAR_FIELD or left out (``contact_newton.leave_out_far``)."""
+        import warp as wp
+
+        from ..kernels import contact_newton as kn
+        from ..warp_runtime import launch_split
+
+        face, bary = self.foot_points(poses, run=run, fraction_reach=True)
+        outs = [wp.empty(face.shape, dtype=wp.int32, device=self.device), wp.empty_like(bary)]
+        a = self._node_arrays
+
+        def arguments(r0, r1):  # the increments r0:r1, whole arrays (each reads the increment before its own)
+            return [face, bary, self._clearance, a["areas"], run, r0], outs
+
+        launch_split(kn.leave_out_far, face.shape, arguments, self.device)
+        return outs[0].numpy(), outs[1].numpy()
 
     def launch_foot_points(self, buf: dict, evaluate, *, fraction_reach: bool, split: bool = True) -> None:
         """Odometer, pose frames and the foot-point kernel for the packed rows of ``buf`` whose ``evaluate``

@@ -33,7 +33,6 @@ import numpy as np
 from ..contact.solver import residual as solver_residual
 from ..contact.solver import solve_cycle
 from ..errors import ContactError, ConvergenceError
-from ..kernels.contact_newton import FAR_FIELD, FAR_MARGIN_MM
 
 __all__ = ["Equilibrium", "cyclic_adjoint"]
 
@@ -232,25 +231,9 @@ class Equilibrium:
         poses, nodes, normals, areas, thickness = _host(poses, nodes, normals, areas, thickness)
         surf = dataclasses.replace(self.inlay, points=nodes, normals=normals, areas=areas, thickness=thickness)
         self.model.set_inlay(surf)
-        # pairs beyond any contact are FAR_FIELD (not projected: the field kernel and its adjoint take their
-        # sliding only): those the foot kernel bounds so, and the projected ones whose gap measured there
-        # exceeds the reach of their contact fraction (half their cell's side, the foot kernel's margin
-        # and float32 rounding added), which carry no load in a neighbourhood of these poses. One that is
-        # so at the increment before as well carries no load over the interval, where its sliding enters
-        # nothing (the wear and the cross-shear weigh it by the pressure at either end): it is left out
-        # altogether (-1, no face), like a pair beyond the search radius
-        face, bary = self.model.foot_points(poses, fraction_reach=True)
-        face, bary = face.numpy().copy(), bary.numpy().copy()
-        gap = self.model.measured_clearance()
-        measured = (face >= 0) & (gap > 0.5 * np.sqrt(areas) + float(FAR_MARGIN_MM) + 1.0e-6 * np.abs(gap))
-        face[measured] = FAR_FIELD
-        bary[measured] = 0.0
-        bary[measured, 0] = gap[measured]
-        far = face == FAR_FIELD
-        idle = far & np.roll(far, 1, axis=0)
-        face[idle] = -1
-        bary[idle] = 0.0
-        out = (face, bary)
+        # pairs beyond any contact FAR_FIELD (the field kernel takes their sliding only), pairs that carry no
+        # load over the interval before their increment left out (kernels/contact_newton.py::leave_out_far)
+        out = self.model.field_foot_points(poses)
         self._foot_cache = (key, out)
         return out
 
