@@ -112,3 +112,48 @@ def test_retrieval_beside_a_model_run_and_the_cli(case, tmp_path):
     truth = float(np.sum(grid.areas[ok] * dev[ok]))
     assert abs(api.volume_mm3 - truth) < 5 * api.volume_std_mm3, (api.volume_mm3, api.volume_std_mm3, truth)
     assert (tmp_path / "o" / "retrieval.png").exists()
+
+
+def test_the_plateau_is_fitted_on_every_pair_and_the_uncertainty_study_runs(case, capsys):
+    """The retrieval's stage-2 alignment is the least-squares fit of every plateau pair
+    (``reference_trim=1``): at its result the point-to-plane residuals of the reference pairs are
+    orthogonal to the fit's three directions (height, the two tilts), which the trimmed fit of a bundle's
+    scans leaves them not (it drops a tenth of the pairs); and ``studies/retrieval_uncertainty.py`` runs
+    at its smoke size and reports a z-score per explant."""
+    import sys
+    from pathlib import Path
+
+    from scipy.spatial import cKDTree
+
+    from warpwear.diagnose.scans import ScanData, align_scans, default_reference_mask, register_to_model
+    from warpwear.diagnose.scans.icp import _dense
+
+    cfg, grid, _, _ = case
+    mesh = grid.implant.inlay_mesh
+    design = ScanData.from_mesh(mesh, source="design inlay")
+    scan, _ = _explant(grid, np.random.default_rng(SEED + 1))
+    reg = register_to_model(scan, mesh, tol=1e-4, max_iterations=200)
+    fix_p, fix_n = _dense(design.points, design.normals, design.faces, 0.5)
+    ref = np.asarray(default_reference_mask(fix_p, fix_n), dtype=bool)
+    ref_p, ref_n = fix_p[ref], fix_n[ref]
+    tree = cKDTree(ref_p)
+    centre = ref_p.mean(axis=0)
+
+    def optimality(reference_trim):
+        ali = align_scans(design, reg.scan, tol=1e-9, max_iterations=200, reference_trim=reference_trim)
+        placed = ali.apply(reg.scan)
+        pts = placed.points[np.asarray(default_reference_mask(placed.points, placed.normals), dtype=bool)]
+        _, idx = tree.query(pts)
+        n = ref_n[idx]
+        r = np.einsum("ij,ij->i", pts - ref_p[idx], n)
+        J = np.column_stack([np.cross(pts - centre, n)[:, :2], n[:, 2]])  # rx, ry, tz
+        return np.abs(J.T @ r) / (np.linalg.norm(J, axis=0) * np.linalg.norm(r))
+
+    every, trimmed = optimality(1.0), optimality(0.9)
+    print("normal equations, every pair:", every, "trimmed:", trimmed)
+    assert every.max() < 1e-3 < trimmed.max()
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "studies"))
+    import retrieval_uncertainty
+
+    out = retrieval_uncertainty.main(["--smoke", "--seed", str(SEED % 100_000)])
+    assert out["explants"] == 3 and np.isfinite(out["rms_z"]) and out["mean_stated_std_mm3"] > 0

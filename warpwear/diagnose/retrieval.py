@@ -15,7 +15,14 @@ uncertainty:
   points, so ``sigma_V,noise = sigma_node sqrt(c sum a_i^2)`` with ``c`` the nodes per fit disc;
 * alignment: the plateau fixes the height and tilt of the explant by a plane fit of its ``n`` points;
   their covariance ``s^2 (X^T X)^-1`` (``s`` the points' RMS residual there) propagates to the volume
-  through ``g = sum_i a_i (1, x_i - x_c, y_i - y_c)``.
+  through ``g = sum_i a_i (1, x_i - x_c, y_i - y_c)``. The plateau is fitted by least squares on every
+  pair (``align_scans(..., reference_trim=1)``): with the trimmed fit of a bundle's scans (90 % of the
+  pairs kept) the error of the volume was 1.5x its stated uncertainty. Checked by Monte Carlo
+  (``python studies/retrieval_uncertainty.py``: 30 synthetic explants, a 0.12-mm dimple, 20-um scanner
+  noise, random poses; 2026-12-18): RMS error 2.07 mm^3 against a stated 2.05 (RMS z 1.00; 63 % within one
+  sigma, 93 % within two), where the trimmed fit gave 3.17 against 2.05 (RMS z 1.55; 57 %, 83 %). The
+  mean error, -0.90 mm^3 (-5 % of the dimple; 2.4 standard errors), is a bias the uncertainty does not
+  hold (a lead: the whole-surface stage's trimming, or the averaging of the map over each node's disc).
 
 :func:`model_beside` sets it beside a model run: a ``warpwear run`` results folder (its last wear map and
 ``summary.json``), or a wear simulation of the configuration to the explant's cycles.
@@ -123,7 +130,7 @@ def retrieval(scan, config, *, radius_mm: float = 1.2, reference_mask_fn=None) -
     mesh = grid.implant.inlay_mesh
     design = ScanData.from_mesh(mesh, source="design inlay")
     reg = register_to_model(explant, mesh, tol=1e-4, max_iterations=200)
-    ali = align_scans(design, reg.scan, ref_fn, tol=1e-4, max_iterations=200)
+    ali = align_scans(design, reg.scan, ref_fn, tol=1e-4, max_iterations=200, reference_trim=1.0)
     placed = ali.apply(reg.scan)
     dev = _deviation(design, placed, grid.nodes_xy, radius_mm)
     dev = np.where(grid.articulating_mask, dev, np.nan)

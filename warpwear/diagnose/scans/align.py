@@ -100,6 +100,7 @@ def align_scans(
     spacing_mm: float = 0.5,
     max_points: int = 50_000,
     min_reference_points: int = 20,
+    reference_trim: float | None = None,
 ) -> Alignment:
     """Align the after-scan onto the before-scan in two stages (see the module docstring).
 
@@ -108,7 +109,13 @@ def align_scans(
     the unworn reference region; it is applied to the before-scan and to the after-scan as placed by stage
     1. ``init`` ((R, t) or 4x4) starts stage 1; without it, the identity and the principal-axes candidates
     are tried and the best kept, so the after-scan may come in any scanner pose. A mesh before-scan is
-    densified with face samples ``spacing_mm`` [mm] apart. Raises :class:`ScanAlignmentError`.
+    densified with face samples ``spacing_mm`` [mm] apart. ``trim``: the fraction of the closest pairs each
+    ICP iteration keeps (stage 1: the worn region's pairs are the farthest); ``reference_trim`` that of
+    stage 2 (default ``trim``). On an unworn reference with scanner noise alone, the trimmed fit (least
+    trimmed squares) is an inefficient estimate of the height and tilt: it scattered 1.5x as far as the
+    independent-points covariance of :func:`reference_plane_covariance` says; ``reference_trim=1``, the
+    least-squares fit of every reference pair, scatters as it says (the retrieval's choice; the figures are
+    in its module docstring). Raises :class:`ScanAlignmentError`.
     """
     fix_p, fix_n = _dense(before.points, before.normals, before.faces, spacing_mm)
     tree = cKDTree(fix_p)
@@ -140,7 +147,7 @@ def align_scans(
         ref_p,
         ref_n,
         dofs=("rx", "ry", "tz"),
-        trim=trim,
+        trim=trim if reference_trim is None else reference_trim,
         max_iterations=max_iterations,
         tol=tol,
         center=ref_p.mean(axis=0),
