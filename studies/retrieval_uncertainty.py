@@ -2,14 +2,16 @@
 its standard uncertainty says?
 
 Synthetic explants of the built-in inlay (the trial configuration of the diagnosis): a Gaussian wear dimple
-(``--depth`` mm deep, 5 mm wide, in the left dish), scanner noise ``--noise`` mm on every point of a
+(``--depth`` mm deep, ``--width`` mm wide, in the left dish), scanner noise ``--noise`` mm on every point of a
 40,000-point cloud, in a random scanner pose (rotations of 3 deg, translations of 2 mm, standard
 deviations), each aligned and mapped by :func:`warpwear.diagnose.retrieval.retrieval`. Per explant the
 error of the volume against the dimple's (on the nodes mapped) and ``z = error / stated std``; printed:
 the RMS error, the mean stated std, the RMS and spread of ``z`` and the coverage of the one- and two-sigma
 intervals (a stated uncertainty that holds: RMS z near 1, coverage near 68 % and 95 %). The explants are
 drawn by the project's own scan generator (white noise along the normal): a check of the propagation of
-that noise, not of a real scanner's.
+that noise, not of a real scanner's. The retrieval takes the intercondylar plateau as unworn; the run
+prints how deep the dimple reaches into it (at the default width, 3.5 mm, 0.01 um; at 5 mm, 1.2 um, which
+tilts the plateau's fit and biases the volume by -5 %: the figures are in warpwear/diagnose/retrieval.py).
 
     python studies/retrieval_uncertainty.py [--explants 30] [--seed 1000] [--smoke]
 """
@@ -24,13 +26,13 @@ import time
 import numpy as np
 
 
-def explant(grid, rng, *, depth_mm: float, noise_mm: float, points: int = 40_000):
-    """A point-cloud scan of the design inlay with a Gaussian dimple in the left dish, in a random pose,
-    and the dimple's depth at the nodes (N,) [mm]."""
+def explant(grid, rng, *, depth_mm: float, noise_mm: float, width_mm: float = 5.0, points: int = 40_000):
+    """A point-cloud scan of the design inlay with a Gaussian dimple (standard deviation ``width_mm``) in
+    the left dish, in a random pose, and the dimple's depth at the nodes (N,) [mm]."""
     from warpwear.diagnose.synthetic import _rotation, _scan, _seen_mesh
 
     xy = grid.nodes_xy
-    dev = depth_mm * np.exp(-(xy[:, 0] ** 2 + (xy[:, 1] - 20.0) ** 2) / (2 * 5.0**2))
+    dev = depth_mm * np.exp(-(xy[:, 0] ** 2 + (xy[:, 1] - 20.0) ** 2) / (2 * width_mm**2))
     pose = (_rotation(rng.normal(0, np.radians(3.0), 3)), rng.normal(0, 2.0, 3))
     return _scan(_seen_mesh(grid.implant), xy, dev, rng, noise_mm, points, pose=pose), dev
 
@@ -38,6 +40,7 @@ def explant(grid, rng, *, depth_mm: float, noise_mm: float, points: int = 40_000
 def main(argv: list[str] | None = None) -> dict:
     from warpwear.diagnose.measurements import InlayGrid
     from warpwear.diagnose.retrieval import retrieval
+    from warpwear.diagnose.scans import default_reference_mask
     from warpwear.diagnose.trials import trial_config
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -45,6 +48,7 @@ def main(argv: list[str] | None = None) -> dict:
     ap.add_argument("--seed", type=int, default=1000, help="explant k is drawn with seed + k")
     ap.add_argument("--depth", type=float, default=0.12, help="dimple depth [mm]")
     ap.add_argument("--noise", type=float, default=0.02, help="scanner noise [mm]")
+    ap.add_argument("--width", type=float, default=3.5, help="dimple width (standard deviation) [mm]")
     ap.add_argument("--smoke", action="store_true", help="three explants")
     args = ap.parse_args(argv)
     n = 3 if args.smoke else args.explants
@@ -53,7 +57,8 @@ def main(argv: list[str] | None = None) -> dict:
     rows = []
     t0 = time.perf_counter()
     for k in range(n):
-        scan, dev = explant(grid, np.random.default_rng(args.seed + k), depth_mm=args.depth, noise_mm=args.noise)
+        rng = np.random.default_rng(args.seed + k)
+        scan, dev = explant(grid, rng, depth_mm=args.depth, noise_mm=args.noise, width_mm=args.width)
         r = retrieval(scan, cfg)
         ok = np.isfinite(r.deviation_mm)
         err = r.volume_mm3 - float(np.sum(grid.areas[ok] * dev[ok]))
@@ -65,8 +70,13 @@ def main(argv: list[str] | None = None) -> dict:
         )
     a = np.array(rows)
     z = a[:, 0] / a[:, 1]
+    xy = grid.nodes_xy
+    up = np.tile([0.0, 0.0, 1.0], (len(xy), 1))
+    plateau = np.asarray(default_reference_mask(np.column_stack([xy, np.zeros(len(xy))]), up), dtype=bool)
     out = {
         "explants": n,
+        # the retrieval assumes an unworn reference: how far the dimple's tail reaches into it
+        "dimple_on_the_plateau_max_um": float(1e3 * dev[plateau].max()),
         "seconds": time.perf_counter() - t0,
         "mean_error_mm3": float(a[:, 0].mean()),
         "rms_error_mm3": float(np.sqrt(np.mean(a[:, 0] ** 2))),
@@ -79,7 +89,8 @@ def main(argv: list[str] | None = None) -> dict:
     print(
         f"{n} explants: RMS error {out['rms_error_mm3']:.3f} mm^3 (mean {out['mean_error_mm3']:+.3f}) against a "
         f"stated {out['mean_stated_std_mm3']:.3f}; RMS z {out['rms_z']:.2f}; within 1 sigma "
-        f"{100 * out['within_1_sigma']:.0f} %, within 2 sigma {100 * out['within_2_sigma']:.0f} %"
+        f"{100 * out['within_1_sigma']:.0f} %, within 2 sigma {100 * out['within_2_sigma']:.0f} %; the dimple "
+        f"reaches {out['dimple_on_the_plateau_max_um']:.2f} um into the plateau"
     )
     print(json.dumps(out))
     return out

@@ -18,11 +18,14 @@ uncertainty:
   through ``g = sum_i a_i (1, x_i - x_c, y_i - y_c)``. The plateau is fitted by least squares on every
   pair (``align_scans(..., reference_trim=1)``): with the trimmed fit of a bundle's scans (90 % of the
   pairs kept) the error of the volume was 1.5x its stated uncertainty. Checked by Monte Carlo
-  (``python studies/retrieval_uncertainty.py``: 30 synthetic explants, a 0.12-mm dimple, 20-um scanner
-  noise, random poses; 2026-12-18): RMS error 2.07 mm^3 against a stated 2.05 (RMS z 1.00; 63 % within one
-  sigma, 93 % within two), where the trimmed fit gave 3.17 against 2.05 (RMS z 1.55; 57 %, 83 %). The
-  mean error, -0.90 mm^3 (-5 % of the dimple; 2.4 standard errors), is a bias the uncertainty does not
-  hold (a lead: the whole-surface stage's trimming, or the averaging of the map over each node's disc).
+  (``python studies/retrieval_uncertainty.py``: 30 synthetic explants, a 0.12-mm dimple 3.5 mm wide,
+  20-um scanner noise, random poses; 2026-12-18): RMS error 1.86 mm^3 against a stated 2.05 (RMS z 0.90;
+  73 % within one sigma, 100 % within two), mean error -0.08 mm^3. **The plateau must be unworn**: a
+  dimple 5 mm wide reaches 1.2 um into it, which tilts its fit by 3 mdeg and biases the volume by -0.90
+  mm^3 (-5 %; the same -0.90 with noise-free scans); there the RMS error was 2.07 against 2.05 with every
+  pair fitted, and 3.17 against 2.05 (RMS z 1.55; 57 %, 83 %) with the trimmed fit. Noise-free scans in
+  random poses leave 0.34 mm^3 of scatter (the sampling of scan and design), which the stated uncertainty
+  does not hold; next to the 2 mm^3 of 20-um noise it adds under 2 % in quadrature.
 
 :func:`model_beside` sets it beside a model run: a ``warpwear run`` results folder (its last wear map and
 ``summary.json``), or a wear simulation of the configuration to the explant's cycles.
