@@ -114,19 +114,19 @@ def test_retrieval_beside_a_model_run_and_the_cli(case, tmp_path):
     assert (tmp_path / "o" / "retrieval.png").exists()
 
 
-def test_the_plateau_is_fitted_on_every_pair_and_the_uncertainty_study_runs(case, capsys):
-    """The retrieval's stage-2 alignment is the least-squares fit of every plateau pair
-    (``reference_trim=1``): at its result the point-to-plane residuals of the reference pairs are
-    orthogonal to the fit's three directions (height, the two tilts), which the trimmed fit of a bundle's
-    scans leaves them not (it drops a tenth of the pairs); and ``studies/retrieval_uncertainty.py`` runs
-    at its smoke size and reports a z-score per explant."""
+def test_the_plateau_is_fitted_on_every_pair_but_spikes_and_the_uncertainty_study_runs(case):
+    """The retrieval's stage-2 alignment (``reference_trim=1``, ``reference_reject_sigmas=4``) is the
+    least-squares fit of the plateau's pairs within four robust sigmas: at its result their point-to-plane
+    residuals are orthogonal to the fit's three directions (height, the two tilts), which the trimmed fit
+    of a bundle's scans (a tenth of the pairs dropped) leaves them not; and
+    ``studies/retrieval_uncertainty.py`` runs at its smoke size and reports a z-score per explant."""
     import sys
     from pathlib import Path
 
     from scipy.spatial import cKDTree
 
     from warpwear.diagnose.scans import ScanData, align_scans, default_reference_mask, register_to_model
-    from warpwear.diagnose.scans.icp import _dense
+    from warpwear.diagnose.scans.icp import _dense, robust_inliers
 
     cfg, grid, _, _ = case
     mesh = grid.implant.inlay_mesh
@@ -139,21 +139,55 @@ def test_the_plateau_is_fitted_on_every_pair_and_the_uncertainty_study_runs(case
     tree = cKDTree(ref_p)
     centre = ref_p.mean(axis=0)
 
-    def optimality(reference_trim):
-        ali = align_scans(design, reg.scan, tol=1e-9, max_iterations=200, reference_trim=reference_trim)
+    def optimality(**options):
+        ali = align_scans(design, reg.scan, tol=1e-9, max_iterations=200, **options)
         placed = ali.apply(reg.scan)
         pts = placed.points[np.asarray(default_reference_mask(placed.points, placed.normals), dtype=bool)]
         _, idx = tree.query(pts)
         n = ref_n[idx]
         r = np.einsum("ij,ij->i", pts - ref_p[idx], n)
-        J = np.column_stack([np.cross(pts - centre, n)[:, :2], n[:, 2]])  # rx, ry, tz
-        return np.abs(J.T @ r) / (np.linalg.norm(J, axis=0) * np.linalg.norm(r))
+        keep = robust_inliers(r, 4.0) if options.get("reference_reject_sigmas") else np.arange(len(r))
+        J = np.column_stack([np.cross(pts - centre, n)[:, :2], n[:, 2]])[keep]  # rx, ry, tz
+        return np.abs(J.T @ r[keep]) / (np.linalg.norm(J, axis=0) * np.linalg.norm(r[keep]))
 
-    every, trimmed = optimality(1.0), optimality(0.9)
-    print("normal equations, every pair:", every, "trimmed:", trimmed)
-    assert every.max() < 1e-3 < trimmed.max()
+    robust = optimality(reference_trim=1.0, reference_reject_sigmas=4.0)
+    trimmed = optimality()
+    print("normal equations, the retrieval's fit:", robust, "trimmed:", trimmed)
+    assert robust.max() < 1e-3 < trimmed.max()
     sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "studies"))
     import retrieval_uncertainty
 
     out = retrieval_uncertainty.main(["--smoke", "--seed", str(SEED % 100_000)])
     assert out["explants"] == 3 and np.isfinite(out["rms_z"]) and out["mean_stated_std_mm3"] > 0
+
+
+def test_spikes_on_the_plateau_do_not_move_the_retrieval(case, monkeypatch):
+    """Twenty-four points of the plateau 0.3 mm high (a scan artefact, 1 % of its points): the retrieval's
+    volume moves by less than half its stated uncertainty, where a least-squares fit of every pair moves
+    it by more than two."""
+    import dataclasses
+
+    import warpwear.diagnose.scans as scans
+    from warpwear.diagnose.retrieval import retrieval
+    from warpwear.diagnose.scans import default_reference_mask
+    from warpwear.diagnose.synthetic import _rotation, _scan, _seen_mesh
+
+    cfg, grid, dev, _ = case
+    rng = np.random.default_rng(SEED + 2)
+    clean = _scan(_seen_mesh(grid.implant), grid.nodes_xy, dev, rng, 0.02, 40_000, pose=(np.eye(3), np.zeros(3)))
+    on = np.flatnonzero(np.asarray(default_reference_mask(clean.points, clean.normals), dtype=bool))
+    spiked = clean.points.copy()
+    spiked[rng.choice(on, 24, replace=False), 2] += 0.3
+    R, t = _rotation(rng.normal(0, np.radians(3.0), 3)), rng.normal(0, 2.0, 3)
+
+    def posed(points):
+        return dataclasses.replace(clean, points=points @ R.T + t, normals=clean.normals @ R.T)
+
+    before, after = retrieval(posed(clean.points), cfg), retrieval(posed(spiked), cfg)
+    align = scans.align_scans
+    monkeypatch.setattr(scans, "align_scans", lambda *a, **k: align(*a, **{**k, "reference_reject_sigmas": None}))
+    plain = retrieval(posed(spiked), cfg)
+    moved, moved_plain = after.volume_mm3 - before.volume_mm3, plain.volume_mm3 - before.volume_mm3
+    print(f"volume {before.volume_mm3:.2f} +- {before.volume_std_mm3:.2f}; spikes move it {moved:+.2f}, "
+          f"least squares of every pair {moved_plain:+.2f} mm^3")  # fmt: skip
+    assert abs(moved) < 0.5 * before.volume_std_mm3 < 0.25 * abs(moved_plain)

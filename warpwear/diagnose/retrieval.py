@@ -10,22 +10,27 @@ creep, which a retrieval cannot tell apart), and estimates the penetration volum
 ``V = sum_i a_i d_i`` over the articulating nodes (the rim, 1.5 mm wide, excluded) with its standard
 uncertainty:
 
-* noise: the deviation of a node is a local plane fit of the scan's points within ``radius_mm``; its
+* noise: the deviation of a node is the mean of the scan's points within ``radius_mm``; its
   noise is the scatter of the deviation over the unworn plateau's nodes, and neighbouring nodes share
   points, so ``sigma_V,noise = sigma_node sqrt(c sum a_i^2)`` with ``c`` the nodes per fit disc;
 * alignment: the plateau fixes the height and tilt of the explant by a plane fit of its ``n`` points;
   their covariance ``s^2 (X^T X)^-1`` (``s`` the points' RMS residual there) propagates to the volume
-  through ``g = sum_i a_i (1, x_i - x_c, y_i - y_c)``. The plateau is fitted by least squares on every
-  pair (``align_scans(..., reference_trim=1)``): with the trimmed fit of a bundle's scans (90 % of the
-  pairs kept) the error of the volume was 1.5x its stated uncertainty. Checked by Monte Carlo
+  through ``g = sum_i a_i (1, x_i - x_c, y_i - y_c)``. The plateau is fitted by least squares on its
+  pairs within four robust sigmas of their median (``align_scans(..., reference_trim=1,
+  reference_reject_sigmas=4)``), and each node's deviation averages the points of its disc within four
+  robust sigmas: under scanner noise alone that is every point, and the spikes of a scan artefact are
+  left out. With the trimmed fit of a bundle's scans (90 % of the pairs kept, an inefficient estimate
+  under noise) the error of the volume was 1.5x its stated uncertainty. Checked by Monte Carlo
   (``python studies/retrieval_uncertainty.py``: 30 synthetic explants, a 0.12-mm dimple 3.5 mm wide,
-  20-um scanner noise, random poses; 2026-12-18): RMS error 1.86 mm^3 against a stated 2.05 (RMS z 0.90;
-  73 % within one sigma, 100 % within two), mean error -0.08 mm^3. **The plateau must be unworn**: a
-  dimple 5 mm wide reaches 1.2 um into it, which tilts its fit by 3 mdeg and biases the volume by -0.90
-  mm^3 (-5 %; the same -0.90 with noise-free scans); there the RMS error was 2.07 against 2.05 with every
-  pair fitted, and 3.17 against 2.05 (RMS z 1.55; 57 %, 83 %) with the trimmed fit. Noise-free scans in
-  random poses leave 0.34 mm^3 of scatter (the sampling of scan and design), which the stated uncertainty
-  does not hold; next to the 2 mm^3 of 20-um noise it adds under 2 % in quadrature.
+  20-um scanner noise, random poses; 2026-12-18): RMS error 1.84 mm^3 against a stated 2.05 (RMS z 0.89;
+  77 % within one sigma, 100 % within two), mean error -0.13 mm^3. With 24 spikes 0.3 mm high on the
+  plateau (1 % of its points; 6 explants): RMS error 1.90 mm^3, where least squares of every pair gave 8.43
+  and the trimmed fit 3.49. **The plateau must be unworn**: a dimple 5 mm wide reaches 1.2 um into it,
+  which tilts its fit by 3 mdeg and biases the volume by -0.90 mm^3 (-5 %; the same with noise-free scans);
+  there the trimmed fit gave an RMS error of 3.17 against 2.05 (RMS z 1.55; 57 % within one sigma, 83 %
+  within two). Noise-free scans in random poses leave 0.34 mm^3 of scatter (the sampling of scan and
+  design), which the stated uncertainty does not hold; next to the 2 mm^3 of 20-um noise it adds under
+  2 % in quadrature.
 
 :func:`model_beside` sets it beside a model run: a ``warpwear run`` results folder (its last wear map and
 ``summary.json``), or a wear simulation of the configuration to the explant's cycles.
@@ -102,10 +107,11 @@ def _alignment_std(points: np.ndarray, rms_mm: float, xy: np.ndarray, areas: np.
 def _deviation(design, placed, nodes_xy, radius_mm: float) -> np.ndarray:
     """``design - explant`` [mm] at the nodes: every upward-facing explant point's height below the design
     mesh at its own (x, y) (exact: no local surface fit of a curved or faceted surface), averaged over the
-    points within ``radius_mm`` of the node; NaN where none."""
+    points within ``radius_mm`` of the node and within four robust sigmas of their median; NaN where none."""
     from scipy.spatial import cKDTree
 
     from .scans import surface_height
+    from .scans.icp import robust_inliers
 
     up = placed.normals[:, 2] > 0.5
     pts = placed.points[up]
@@ -115,7 +121,10 @@ def _deviation(design, placed, nodes_xy, radius_mm: float) -> np.ndarray:
     out = np.full(len(nodes_xy), np.nan)
     for i, near in enumerate(cKDTree(pts[:, :2]).query_ball_point(nodes_xy, r=radius_mm, workers=-1)):
         if near:
-            out[i] = float(np.mean(depth[near]))
+            d = depth[near]
+            # the points within four robust sigmas of the disc's median: a scan artefact's spikes left out,
+            # nearly every point of scanner noise kept
+            out[i] = float(np.mean(d[robust_inliers(d, 4.0)] if len(d) >= 5 else d))
     return out
 
 
@@ -133,7 +142,9 @@ def retrieval(scan, config, *, radius_mm: float = 1.2, reference_mask_fn=None) -
     mesh = grid.implant.inlay_mesh
     design = ScanData.from_mesh(mesh, source="design inlay")
     reg = register_to_model(explant, mesh, tol=1e-4, max_iterations=200)
-    ali = align_scans(design, reg.scan, ref_fn, tol=1e-4, max_iterations=200, reference_trim=1.0)
+    ali = align_scans(
+        design, reg.scan, ref_fn, tol=1e-4, max_iterations=200, reference_trim=1.0, reference_reject_sigmas=4.0
+    )
     placed = ali.apply(reg.scan)
     dev = _deviation(design, placed, grid.nodes_xy, radius_mm)
     dev = np.where(grid.articulating_mask, dev, np.nan)

@@ -14,7 +14,7 @@ import trimesh
 from scipy.spatial import cKDTree
 
 from ..bundle import check_scan_matches
-from .icp import ICPInfo, _axis_candidates, _best_candidate, _dense, _moments, _subsample, icp
+from .icp import ICPInfo, _axis_candidates, _best_candidate, _dense, _moments, _subsample, icp, robust_inliers
 from .io import ScanAlignmentError, ScanData, query_workers
 
 __all__ = [
@@ -101,6 +101,7 @@ def align_scans(
     max_points: int = 50_000,
     min_reference_points: int = 20,
     reference_trim: float | None = None,
+    reference_reject_sigmas: float | None = None,
 ) -> Alignment:
     """Align the after-scan onto the before-scan in two stages (see the module docstring).
 
@@ -113,9 +114,11 @@ def align_scans(
     ICP iteration keeps (stage 1: the worn region's pairs are the farthest); ``reference_trim`` that of
     stage 2 (default ``trim``). On an unworn reference with scanner noise alone, the trimmed fit (least
     trimmed squares) is an inefficient estimate of the height and tilt: it scattered 1.5x as far as the
-    independent-points covariance of :func:`reference_plane_covariance` says; ``reference_trim=1``, the
-    least-squares fit of every reference pair, scatters as it says (the retrieval's choice; the figures are
-    in its module docstring). Raises :class:`ScanAlignmentError`.
+    independent-points covariance of :func:`reference_plane_covariance` says. ``reference_trim=1`` with
+    ``reference_reject_sigmas`` (the retrieval's choice: 1 and 4; the figures are in its module docstring)
+    fits every pair but those beyond that many robust standard deviations (``icp``'s ``reject_sigmas``):
+    the least-squares fit under noise alone, without the spikes of a scan artefact; the reference RMS is
+    then that of the pairs kept. Raises :class:`ScanAlignmentError`.
     """
     fix_p, fix_n = _dense(before.points, before.normals, before.faces, spacing_mm)
     tree = cKDTree(fix_p)
@@ -148,6 +151,7 @@ def align_scans(
         ref_n,
         dofs=("rx", "ry", "tz"),
         trim=trim if reference_trim is None else reference_trim,
+        reject_sigmas=reference_reject_sigmas,
         max_iterations=max_iterations,
         tol=tol,
         center=ref_p.mean(axis=0),
@@ -157,6 +161,8 @@ def align_scans(
     final = placed.points[ref_moving] @ R2.T + t2
     _, idx = ref_tree.query(final, workers=query_workers())
     res = np.einsum("ij,ij->i", final - ref_p[idx], ref_n[idx])
+    if reference_reject_sigmas is not None:
+        res = res[robust_inliers(res, reference_reject_sigmas)]
     return Alignment(
         rotation=R,
         translation_mm=t,

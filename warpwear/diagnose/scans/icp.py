@@ -111,6 +111,7 @@ def icp(
     center: np.ndarray | None = None,
     raise_on_failure: bool = True,
     fixed_tree: cKDTree | None = None,
+    reject_sigmas: float | None = None,
 ) -> tuple[np.ndarray, np.ndarray, ICPInfo]:
     """Point-to-plane ICP: the rigid ``x -> R x + t`` [mm] that maps ``moving_points`` onto the fixed surface.
 
@@ -132,11 +133,16 @@ def icp(
     selects the degrees of freedom solved; the others are held exactly (their columns are left out of
     the least squares; no Tikhonov term is used). With every DOF free on a surface that fixes only some
     (a plane), the pseudo-inverse gives the minimum-norm step, which also leaves the unfixed ones alone.
-    ``init`` is ``(R, t)`` or a 4x4 matrix. Returns ``(R, t, ICPInfo)``; raises
+    ``init`` is ``(R, t)`` or a 4x4 matrix. ``reject_sigmas`` (with ``trim`` 1) keeps, instead of a fixed
+    fraction, the pairs within that many robust standard deviations of the median residual
+    (:func:`robust_inliers`): under scanner noise alone nearly every pair (the least-squares fit, an
+    efficient one), without the spikes of a scan artefact. Returns ``(R, t, ICPInfo)``; raises
     :class:`ScanAlignmentError` if it does not converge in ``max_iterations`` (unless ``raise_on_failure``
     is false).
     """
     mov, fix, nrm = _icp_inputs(moving_points, fixed_points, fixed_normals, trim)
+    if reject_sigmas is not None and (trim < 1.0 or not reject_sigmas > 0):
+        raise ValueError(f"icp: reject_sigmas = {reject_sigmas} needs trim = 1 (got {trim}) and a positive value")
     mask = _dof_mask(dofs)
     free = np.flatnonzero(mask)
     if len(mov) < 2 * len(free) or len(fix) < 3:
@@ -156,7 +162,11 @@ def icp(
         _, idx = tree.query(x, workers=query_workers())
         n = nrm[idx]
         r = np.einsum("ij,ij->i", x - fix[idx], n)
-        sel = np.sort(np.argpartition(np.abs(r), keep - 1)[:keep] if keep < len(r) else np.arange(len(r)))
+        if reject_sigmas is not None:
+            sel = robust_inliers(r, reject_sigmas)
+            keep = len(sel)
+        else:
+            sel = np.sort(np.argpartition(np.abs(r), keep - 1)[:keep] if keep < len(r) else np.arange(len(r)))
         pairing = sel.tobytes() + idx[sel].tobytes()
         rms_now = float(np.sqrt(np.mean(r[sel] ** 2)))
         cyc = _cycle(seen, pairing, max(tol, CYCLE_RMS_FRACTION * rms_now))
@@ -178,6 +188,14 @@ def icp(
             f"RMS {info.rms_mm:.3g} mm); check that the scans overlap and are in mm, or raise max_iterations"
         )
     return R, t, info
+
+
+def robust_inliers(r: np.ndarray, sigmas: float) -> np.ndarray:
+    """Indices of the residuals ``r`` within ``sigmas`` robust standard deviations (1.4826 times the median
+    absolute deviation, at least 1e-9 mm) of their median."""
+    med = np.median(r)
+    spread = max(1.4826 * float(np.median(np.abs(r - med))), 1e-9)
+    return np.flatnonzero(np.abs(r - med) <= sigmas * spread)
 
 
 def _trimmed_rms(x: np.ndarray, fix: np.ndarray, nrm: np.ndarray, tree: cKDTree, keep: int) -> float:
