@@ -13,7 +13,8 @@ that noise, not of a real scanner's. The retrieval takes the intercondylar plate
 prints how deep the dimple reaches into it (at the default width, 3.5 mm, 0.01 um; at 5 mm, 1.2 um, which
 tilts the plateau's fit and biases the volume by -5 %: the figures are in warpwear/diagnose/retrieval.py).
 
-    python studies/retrieval_uncertainty.py [--explants 30] [--seed 1000] [--smoke]
+    python studies/retrieval_uncertainty.py [--explants 30] [--seed 1000] [--width 3.5] [--spikes 0]
+        [--reference-fit robust|least-squares|trimmed] [--smoke]
 """
 
 from __future__ import annotations
@@ -25,16 +26,29 @@ import time
 
 import numpy as np
 
+#: Height of a spike [mm] (``--spikes``: points of the plateau raised by a scan artefact)
+SPIKE_MM = 0.3
 
-def explant(grid, rng, *, depth_mm: float, noise_mm: float, width_mm: float = 5.0, points: int = 40_000):
+
+def explant(
+    grid, rng, *, depth_mm: float, noise_mm: float, width_mm: float = 5.0, spikes: int = 0, points: int = 40_000
+):
     """A point-cloud scan of the design inlay with a Gaussian dimple (standard deviation ``width_mm``) in
-    the left dish, in a random pose, and the dimple's depth at the nodes (N,) [mm]."""
+    the left dish and ``spikes`` points of the plateau raised by :data:`SPIKE_MM`, in a random pose, and
+    the dimple's depth at the nodes (N,) [mm]."""
+    from warpwear.diagnose.scans import ScanData, default_reference_mask
     from warpwear.diagnose.synthetic import _rotation, _scan, _seen_mesh
 
     xy = grid.nodes_xy
     dev = depth_mm * np.exp(-(xy[:, 0] ** 2 + (xy[:, 1] - 20.0) ** 2) / (2 * width_mm**2))
     pose = (_rotation(rng.normal(0, np.radians(3.0), 3)), rng.normal(0, 2.0, 3))
-    return _scan(_seen_mesh(grid.implant), xy, dev, rng, noise_mm, points, pose=pose), dev
+    if not spikes:
+        return _scan(_seen_mesh(grid.implant), xy, dev, rng, noise_mm, points, pose=pose), dev
+    clean = _scan(_seen_mesh(grid.implant), xy, dev, rng, noise_mm, points)
+    pts = clean.points.copy()
+    on = np.flatnonzero(np.asarray(default_reference_mask(pts, clean.normals), dtype=bool))
+    pts[rng.choice(on, spikes, replace=False), 2] += SPIKE_MM
+    return ScanData.from_points(pts @ pose[0].T + pose[1]), dev
 
 
 def main(argv: list[str] | None = None) -> dict:
@@ -49,6 +63,8 @@ def main(argv: list[str] | None = None) -> dict:
     ap.add_argument("--depth", type=float, default=0.12, help="dimple depth [mm]")
     ap.add_argument("--noise", type=float, default=0.02, help="scanner noise [mm]")
     ap.add_argument("--width", type=float, default=3.5, help="dimple width (standard deviation) [mm]")
+    ap.add_argument("--spikes", type=int, default=0, help=f"plateau points raised {SPIKE_MM} mm (an artefact)")
+    ap.add_argument("--reference-fit", default="robust", help="robust, least-squares or trimmed")
     ap.add_argument("--smoke", action="store_true", help="three explants")
     args = ap.parse_args(argv)
     n = 3 if args.smoke else args.explants
@@ -58,8 +74,10 @@ def main(argv: list[str] | None = None) -> dict:
     t0 = time.perf_counter()
     for k in range(n):
         rng = np.random.default_rng(args.seed + k)
-        scan, dev = explant(grid, rng, depth_mm=args.depth, noise_mm=args.noise, width_mm=args.width)
-        r = retrieval(scan, cfg)
+        scan, dev = explant(
+            grid, rng, depth_mm=args.depth, noise_mm=args.noise, width_mm=args.width, spikes=args.spikes
+        )
+        r = retrieval(scan, cfg, reference_fit=args.reference_fit)
         ok = np.isfinite(r.deviation_mm)
         err = r.volume_mm3 - float(np.sum(grid.areas[ok] * dev[ok]))
         rows.append((err, r.volume_std_mm3, r.noise_std_mm3, r.alignment_std_mm3))

@@ -191,3 +191,11 @@ def test_spikes_on_the_plateau_do_not_move_the_retrieval(case, monkeypatch):
     print(f"volume {before.volume_mm3:.2f} +- {before.volume_std_mm3:.2f}; spikes move it {moved:+.2f}, "
           f"least squares of every pair {moved_plain:+.2f} mm^3")  # fmt: skip
     assert abs(moved) < 0.5 * before.volume_std_mm3 < 0.25 * abs(moved_plain)
+
+
+def test_an_unknown_reference_fit_is_refused_before_any_work():
+    from warpwear.diagnose.retrieval import REFERENCE_FITS, retrieval
+
+    with pytest.raises(ValueError, match="one of robust, least-squares, trimmed"):
+        retrieval("no-such-scan.ply", None, reference_fit="magic")
+    assert REFERENCE_FITS["robust"] == {"reference_trim": 1.0, "reference_reject_sigmas": 4.0}

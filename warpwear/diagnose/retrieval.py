@@ -24,8 +24,9 @@ uncertainty:
   (``python studies/retrieval_uncertainty.py``: 30 synthetic explants, a 0.12-mm dimple 3.5 mm wide,
   20-um scanner noise, random poses; 2026-12-18): RMS error 1.84 mm^3 against a stated 2.05 (RMS z 0.89;
   77 % within one sigma, 100 % within two), mean error -0.13 mm^3. With 24 spikes 0.3 mm high on the
-  plateau (1 % of its points; 6 explants): RMS error 1.90 mm^3, where least squares of every pair gave 8.43
-  and the trimmed fit 3.49. **The plateau must be unworn**: a dimple 5 mm wide reaches 1.2 um into it,
+  plateau (1 % of its points; ``--explants 6 --spikes 24``): RMS error 2.35 mm^3 against a stated 2.07,
+  where least squares of every pair (``--reference-fit least-squares``) gave 8.44 against 3.70 (RMS z 2.28)
+  and the trimmed fit 3.49 against 3.71. **The plateau must be unworn**: a dimple 5 mm wide reaches 1.2 um into it,
   which tilts its fit by 3 mdeg and biases the volume by -0.90 mm^3 (-5 %; the same with noise-free scans);
   there the trimmed fit gave an RMS error of 3.17 against 2.05 (RMS z 1.55; 57 % within one sigma, 83 %
   within two). Noise-free scans in random poses leave 0.34 mm^3 of scatter (the sampling of scan and
@@ -128,23 +129,35 @@ def _deviation(design, placed, nodes_xy, radius_mm: float) -> np.ndarray:
     return out
 
 
-def retrieval(scan, config, *, radius_mm: float = 1.2, reference_mask_fn=None) -> Retrieval:
+#: How the plateau fixes the explant's height and tilt (``retrieval(..., reference_fit=)``): the options
+#: of :func:`~.scans.align_scans`'s stage 2. "robust" is the default (module docstring); the others are
+#: there to compare with (``studies/retrieval_uncertainty.py --reference-fit``).
+REFERENCE_FITS = {
+    "robust": {"reference_trim": 1.0, "reference_reject_sigmas": 4.0},
+    "least-squares": {"reference_trim": 1.0},
+    "trimmed": {},  # 90 % of the pairs kept, as a bundle's scans are aligned
+}
+
+
+def retrieval(
+    scan, config, *, radius_mm: float = 1.2, reference_mask_fn=None, reference_fit: str = "robust"
+) -> Retrieval:
     """Align an explant scan (a path or a :class:`~.scans.ScanData`, mm, any pose) to the design inlay of
     ``config`` (a :class:`~warpwear.config.Config`) and estimate its penetration volume (see the module
-    docstring). Raises :class:`~warpwear.errors.BundleError` for a scan of another implant or one ICP
-    cannot align."""
+    docstring); ``reference_fit``: a key of :data:`REFERENCE_FITS`. Raises
+    :class:`~warpwear.errors.BundleError` for a scan of another implant or one ICP cannot align."""
     from .measurements import InlayGrid
     from .scans import ScanData, align_scans, default_reference_mask, load_scan, register_to_model
 
+    if reference_fit not in REFERENCE_FITS:
+        raise ValueError(f"reference_fit = {reference_fit!r}: one of {', '.join(REFERENCE_FITS)}")
     ref_fn = reference_mask_fn or default_reference_mask
     explant = scan if isinstance(scan, ScanData) else load_scan(scan)
     grid = InlayGrid.of(config)
     mesh = grid.implant.inlay_mesh
     design = ScanData.from_mesh(mesh, source="design inlay")
     reg = register_to_model(explant, mesh, tol=1e-4, max_iterations=200)
-    ali = align_scans(
-        design, reg.scan, ref_fn, tol=1e-4, max_iterations=200, reference_trim=1.0, reference_reject_sigmas=4.0
-    )
+    ali = align_scans(design, reg.scan, ref_fn, tol=1e-4, max_iterations=200, **REFERENCE_FITS[reference_fit])
     placed = ali.apply(reg.scan)
     dev = _deviation(design, placed, grid.nodes_xy, radius_mm)
     dev = np.where(grid.articulating_mask, dev, np.nan)
