@@ -318,8 +318,9 @@ def leave_out_far(
     f = face[k, i]
     gap = wp.float64(clearance[run, k, i])
     measured = measured_far(f, gap, node_areas[run, i])
-    far_prev = measured_far(face[kp, i], wp.float64(clearance[run, kp, i]), node_areas[run, i])
-    if (measured == 1 or f == FAR_FIELD) and (far_prev == 1 or face[kp, i] == FAR_FIELD):
+    fp = face[kp, i]
+    far_before = measured_far(fp, wp.float64(clearance[run, kp, i]), node_areas[run, i]) == 1 or fp == FAR_FIELD
+    if (measured == 1 or f == FAR_FIELD) and far_before:
         face_out[k, i] = -1
         bary_out[k, i] = wp.vec3d()
     elif measured == 1:

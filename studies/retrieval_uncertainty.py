@@ -1,7 +1,8 @@
 """Monte Carlo check of the retrieval's stated uncertainty: is the penetration volume's error as large as
 its standard uncertainty says?
 
-Synthetic explants of the built-in inlay (the trial configuration of the diagnosis): a Gaussian wear dimple
+Synthetic explants of the built-in inlay (the trial configuration of the diagnosis; the generator is
+:func:`warpwear.diagnose.synthetic.explant_scan`): a Gaussian wear dimple
 (``--depth`` mm deep, ``--width`` mm wide, in the left dish), scanner noise ``--noise`` mm on every point of a
 40,000-point cloud, in a random scanner pose (rotations of 3 deg, translations of 2 mm, standard
 deviations), each aligned and mapped by :func:`warpwear.diagnose.retrieval.retrieval`. Per explant the
@@ -26,35 +27,11 @@ import time
 
 import numpy as np
 
-#: Height of a spike [mm] (``--spikes``: points of the plateau raised by a scan artefact)
-SPIKE_MM = 0.3
-
-
-def explant(
-    grid, rng, *, depth_mm: float, noise_mm: float, width_mm: float = 5.0, spikes: int = 0, points: int = 40_000
-):
-    """A point-cloud scan of the design inlay with a Gaussian dimple (standard deviation ``width_mm``) in
-    the left dish and ``spikes`` points of the plateau raised by :data:`SPIKE_MM`, in a random pose, and
-    the dimple's depth at the nodes (N,) [mm]."""
-    from warpwear.diagnose.scans import ScanData, default_reference_mask
-    from warpwear.diagnose.synthetic import _rotation, _scan, _seen_mesh
-
-    xy = grid.nodes_xy
-    dev = depth_mm * np.exp(-(xy[:, 0] ** 2 + (xy[:, 1] - 20.0) ** 2) / (2 * width_mm**2))
-    pose = (_rotation(rng.normal(0, np.radians(3.0), 3)), rng.normal(0, 2.0, 3))
-    if not spikes:
-        return _scan(_seen_mesh(grid.implant), xy, dev, rng, noise_mm, points, pose=pose), dev
-    clean = _scan(_seen_mesh(grid.implant), xy, dev, rng, noise_mm, points)
-    pts = clean.points.copy()
-    on = np.flatnonzero(np.asarray(default_reference_mask(pts, clean.normals), dtype=bool))
-    pts[rng.choice(on, spikes, replace=False), 2] += SPIKE_MM
-    return ScanData.from_points(pts @ pose[0].T + pose[1]), dev
-
 
 def main(argv: list[str] | None = None) -> dict:
     from warpwear.diagnose.measurements import InlayGrid
-    from warpwear.diagnose.retrieval import retrieval
-    from warpwear.diagnose.scans import default_reference_mask
+    from warpwear.diagnose.retrieval import plateau_nodes, retrieval
+    from warpwear.diagnose.synthetic import explant_scan
     from warpwear.diagnose.trials import trial_config
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -63,7 +40,7 @@ def main(argv: list[str] | None = None) -> dict:
     ap.add_argument("--depth", type=float, default=0.12, help="dimple depth [mm]")
     ap.add_argument("--noise", type=float, default=0.02, help="scanner noise [mm]")
     ap.add_argument("--width", type=float, default=3.5, help="dimple width (standard deviation) [mm]")
-    ap.add_argument("--spikes", type=int, default=0, help=f"plateau points raised {SPIKE_MM} mm (an artefact)")
+    ap.add_argument("--spikes", type=int, default=0, help="plateau points raised 0.3 mm (a scan artefact)")
     ap.add_argument("--reference-fit", default="robust", help="robust, least-squares or trimmed")
     ap.add_argument("--smoke", action="store_true", help="three explants")
     args = ap.parse_args(argv)
@@ -74,7 +51,7 @@ def main(argv: list[str] | None = None) -> dict:
     t0 = time.perf_counter()
     for k in range(n):
         rng = np.random.default_rng(args.seed + k)
-        scan, dev = explant(
+        scan, dev = explant_scan(
             grid, rng, depth_mm=args.depth, noise_mm=args.noise, width_mm=args.width, spikes=args.spikes
         )
         r = retrieval(scan, cfg, reference_fit=args.reference_fit)
@@ -88,9 +65,7 @@ def main(argv: list[str] | None = None) -> dict:
         )
     a = np.array(rows)
     z = a[:, 0] / a[:, 1]
-    xy = grid.nodes_xy
-    up = np.tile([0.0, 0.0, 1.0], (len(xy), 1))
-    plateau = np.asarray(default_reference_mask(np.column_stack([xy, np.zeros(len(xy))]), up), dtype=bool)
+    plateau = plateau_nodes(grid)
     out = {
         "explants": n,
         # the retrieval assumes an unworn reference: how far the dimple's tail reaches into it

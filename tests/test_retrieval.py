@@ -13,15 +13,11 @@ import pytest
 SEED = int(os.environ["WARPWEAR_TEST_SEED"])
 
 
-def _explant(grid, rng, depth_mm=0.12, noise_mm=0.02, points=40_000):
-    """A point-cloud scan of the design inlay with a Gaussian dimple in the left dish, in a random pose."""
-    from warpwear.diagnose.synthetic import _rotation, _scan, _seen_mesh
+def _explant(grid, rng, **options):
+    """A synthetic explant of the built-in inlay: a 5-mm-wide dimple 0.12 mm deep, 20-um noise, random pose."""
+    from warpwear.diagnose.synthetic import explant_scan
 
-    xy = grid.nodes_xy
-    dev = depth_mm * np.exp(-((xy[:, 0] - 0.0) ** 2 + (xy[:, 1] - 20.0) ** 2) / (2 * 5.0**2))
-    pose = (_rotation(rng.normal(0, np.radians(3.0), 3)), rng.normal(0, 2.0, 3))
-    scan = _scan(_seen_mesh(grid.implant), xy, dev, rng, noise_mm, points, pose=pose)
-    return scan, dev
+    return explant_scan(grid, rng, **options)
 
 
 @pytest.fixture(scope="module")
@@ -161,32 +157,17 @@ def test_the_plateau_is_fitted_on_every_pair_but_spikes_and_the_uncertainty_stud
     assert out["explants"] == 3 and np.isfinite(out["rms_z"]) and out["mean_stated_std_mm3"] > 0
 
 
-def test_spikes_on_the_plateau_do_not_move_the_retrieval(case, monkeypatch):
+def test_spikes_on_the_plateau_do_not_move_the_retrieval(case):
     """Twenty-four points of the plateau 0.3 mm high (a scan artefact, 1 % of its points): the retrieval's
     volume moves by less than half its stated uncertainty, where a least-squares fit of every pair moves
     it by more than two."""
-    import dataclasses
-
-    import warpwear.diagnose.scans as scans
     from warpwear.diagnose.retrieval import retrieval
-    from warpwear.diagnose.scans import default_reference_mask
-    from warpwear.diagnose.synthetic import _rotation, _scan, _seen_mesh
 
-    cfg, grid, dev, _ = case
-    rng = np.random.default_rng(SEED + 2)
-    clean = _scan(_seen_mesh(grid.implant), grid.nodes_xy, dev, rng, 0.02, 40_000, pose=(np.eye(3), np.zeros(3)))
-    on = np.flatnonzero(np.asarray(default_reference_mask(clean.points, clean.normals), dtype=bool))
-    spiked = clean.points.copy()
-    spiked[rng.choice(on, 24, replace=False), 2] += 0.3
-    R, t = _rotation(rng.normal(0, np.radians(3.0), 3)), rng.normal(0, 2.0, 3)
-
-    def posed(points):
-        return dataclasses.replace(clean, points=points @ R.T + t, normals=clean.normals @ R.T)
-
-    before, after = retrieval(posed(clean.points), cfg), retrieval(posed(spiked), cfg)
-    align = scans.align_scans
-    monkeypatch.setattr(scans, "align_scans", lambda *a, **k: align(*a, **{**k, "reference_reject_sigmas": None}))
-    plain = retrieval(posed(spiked), cfg)
+    cfg, grid, _, _ = case
+    clean, _ = _explant(grid, np.random.default_rng(SEED + 2))
+    spiked, _ = _explant(grid, np.random.default_rng(SEED + 2), spikes=24)
+    before, after = retrieval(clean, cfg), retrieval(spiked, cfg)
+    plain = retrieval(spiked, cfg, reference_fit="least-squares")
     moved, moved_plain = after.volume_mm3 - before.volume_mm3, plain.volume_mm3 - before.volume_mm3
     print(f"volume {before.volume_mm3:.2f} +- {before.volume_std_mm3:.2f}; spikes move it {moved:+.2f}, "
           f"least squares of every pair {moved_plain:+.2f} mm^3")  # fmt: skip

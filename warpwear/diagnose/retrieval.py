@@ -129,6 +129,17 @@ def _deviation(design, placed, nodes_xy, radius_mm: float) -> np.ndarray:
     return out
 
 
+def plateau_nodes(grid, reference_mask_fn=None) -> np.ndarray:
+    """The nodes (N,) bool of ``grid`` (an :class:`~.measurements.InlayGrid`) in the unworn reference region
+    (default: :func:`~.scans.default_reference_mask`), taken as upward-facing at height 0."""
+    from .scans import default_reference_mask
+
+    xy = grid.nodes_xy
+    up = np.tile([0.0, 0.0, 1.0], (len(xy), 1))
+    mask = (reference_mask_fn or default_reference_mask)(np.column_stack([xy, np.zeros(len(xy))]), up)
+    return np.asarray(mask, dtype=bool)
+
+
 #: How the plateau fixes the explant's height and tilt (``retrieval(..., reference_fit=)``): the options
 #: of :func:`~.scans.align_scans`'s stage 2. "robust" is the default (module docstring); the others are
 #: there to compare with (``studies/retrieval_uncertainty.py --reference-fit``).
@@ -165,8 +176,7 @@ def retrieval(
     a = grid.areas
     volume = float(np.sum(a[ok] * dev[ok]))
     # the noise of a node's deviation: its scatter over the unworn plateau's nodes
-    up = np.tile([0.0, 0.0, 1.0], (len(grid.nodes_xy), 1))
-    plateau = ok & ref_fn(np.column_stack([grid.nodes_xy, np.zeros(len(a))]), up)
+    plateau = ok & plateau_nodes(grid, ref_fn)
     node_noise = float(np.std(dev[plateau], ddof=1)) if plateau.sum() > 2 else float(ali.reference_rms_mm)
     c = _nodes_per_disc(grid.nodes_xy, a, radius_mm)
     noise_std = node_noise * math.sqrt(c * float(np.sum(a[ok] ** 2)))

@@ -143,6 +143,27 @@ def _scan(seen, nodes_xy, deviation, rng, noise_mm, n_points, pose=None, noise="
     return ScanData.from_points(pts)
 
 
+def explant_scan(grid, rng, *, depth_mm=0.12, noise_mm=0.02, width_mm=5.0, spikes=0, spike_mm=0.3, points=40_000):
+    """A synthetic explant for the retrieval: a point-cloud scan of the design inlay of ``grid`` (an
+    :class:`~.measurements.InlayGrid`) with a Gaussian dimple ``depth_mm`` deep (standard deviation
+    ``width_mm``) in the left dish, scanner noise ``noise_mm`` along the normal, and ``spikes`` points of
+    the plateau raised by ``spike_mm`` (a scan artefact), in a random pose (3 deg and 2 mm standard
+    deviations); returns the scan and the dimple's depth at the nodes (N,) [mm]. With the same ``rng`` the
+    scans with and without spikes differ only by the spikes."""
+    from .scans import ScanData, default_reference_mask
+
+    xy = grid.nodes_xy
+    dev = depth_mm * np.exp(-(xy[:, 0] ** 2 + (xy[:, 1] - 20.0) ** 2) / (2 * width_mm**2))
+    pose = (_rotation(rng.normal(0, np.radians(3.0), 3)), rng.normal(0, 2.0, 3))
+    if not spikes:
+        return _scan(_seen_mesh(grid.implant), xy, dev, rng, noise_mm, points, pose=pose), dev
+    clean = _scan(_seen_mesh(grid.implant), xy, dev, rng, noise_mm, points)
+    pts = clean.points.copy()
+    on = np.flatnonzero(np.asarray(default_reference_mask(pts, clean.normals), dtype=bool))
+    pts[rng.choice(on, spikes, replace=False), 2] += spike_mm
+    return ScanData.from_points(pts @ pose[0].T + pose[1]), dev
+
+
 def _trace_noise(rng, K, sigma, noise):
     """Noise of a measured mean-cycle trace: white, or (``"bench"``) a smooth periodic error of 0.6 sigma
     RMS (three harmonics: a calibration or filtering error) plus 0.8 sigma of heavy-tailed noise."""
