@@ -8,10 +8,11 @@ one Newton step (``contact_funcs.surface_point_local``), which leaves its value 
 exact first derivatives; the penetration and the normal are those of the smooth (Phong) femoral surface
 along its continuous normal field (see ``contact_funcs``).
 
-Two kernels share one body (:func:`node_fields`): ``contact_fields`` reads the femoral face from the
-whole femoral mesh (the Warp path, for many independent runs at once: a run axis first), ``contact_fields_local`` takes the corners and corner normals of each
-node's foot face as per-node inputs (the JAX path: its adjoint then touches only per-node arrays, where
-the mesh-indexed kernel would zero and accumulate adjoints of the whole femoral mesh at every launch).
+Two kernels share one body (:func:`node_fields`): ``contact_fields`` is the Warp path, for many independent
+runs at once (a run axis first); ``contact_fields_local`` is the JAX path, one run, with the rotations of
+the poses given per increment. Both read each node's foot face from the femoral mesh; the femur is
+constant, and the JAX path launches the adjoint of ``contact_fields_local`` with no adjoint arrays for
+the mesh (NULL: Warp then neither zeroes nor accumulates adjoints of the whole femoral mesh).
 
 Units: mm, N, MPa, rad. Launch over (increments, nodes). The first argument has the launch's shape,
 which is how ``warp.jax_kernel`` infers the shape of the outputs.
@@ -276,8 +277,9 @@ def contact_fields(
 def contact_fields_local(
     face: wp.array2d(dtype=wp.int32),
     bary: wp.array2d(dtype=wp.vec3d),
-    corners: wp.array2d(dtype=wp.mat33d),
-    corner_normals: wp.array2d(dtype=wp.mat33d),
+    fverts: wp.array(dtype=wp.vec3d),
+    fnormals: wp.array(dtype=wp.vec3d),
+    ffaces: wp.array(dtype=wp.vec3i),
     rot: wp.array(dtype=wp.mat33d),
     rot_prev: wp.array(dtype=wp.mat33d),
     poses: wp.array(dtype=vec6d),
@@ -298,10 +300,11 @@ def contact_fields_local(
     slip: wp.array2d(dtype=wp.vec3d),
     generalized_force: wp.array2d(dtype=vec6d),
 ):
-    """:func:`contact_fields` with the foot face of every (increment, node) given by its corners [mm] and
-    corner normals (rows) instead of an index into the femoral mesh (those of a FAR_FIELD pair are not
-    read), and the rotations of the poses given per increment (``rot``, ``rot_prev``: from the poses, by
-    the caller, so that neither they nor their adjoints are computed again for every node)."""
+    """:func:`contact_fields` of one run (launch over (increments, nodes)), with the rotations of the poses
+    given per increment (``rot``, ``rot_prev``: from the poses, by the caller, so that neither they nor
+    their adjoints are computed again for every node). The femoral mesh (``fverts`` [mm], ``fnormals``
+    corner normals face by face, ``ffaces``) is constant: launch its adjoint with NULL adjoint arrays for
+    it (and for the held foot points ``face``, ``bary``)."""
     k, i = wp.tid()
     f = face[k, i]
     if f == FAR_FIELD or f == -1:  # beyond any contact (``bary[0]``: a lower bound of the gap), or no face
@@ -311,13 +314,16 @@ def contact_fields_local(
             generalized_force,
         )  # fmt: skip
         return
+    edge = f <= -2
+    if edge:
+        f = -f - 2
     node_fields(
         k,
         i,
         bary[k, i],
-        corners[k, i],
-        corner_normals[k, i],
-        face[k, i] <= -2,
+        face_corners(f, fverts, ffaces),
+        face_normals(f, fnormals),
+        edge,
         poses[k],
         poses_prev[k],
         rot[k],

@@ -120,3 +120,63 @@ def test_an_output_not_sliced_is_refused():
 
     with pytest.raises(ValueError, match="must be sliced"):
         split_jax_kernel(_toy, 2, (B, N), 1, {"x": 1, "y": 1})
+
+
+def test_a_constant_input_has_no_adjoint_and_the_others_are_unchanged(threads):
+    """``nondiff`` inputs get a zero cotangent (their adjoint arrays NULL in the launch); the cotangents of
+    the other inputs are those of the launch that differentiates every input."""
+    from warpwear.diff.split_kernel import split_jax_kernel
+
+    jax.config.update("jax_enable_x64", True)
+    threads(1)
+    every = split_jax_kernel(_toy, 2, (B, N), 1, SLICED)
+    const = split_jax_kernel(_toy, 2, (B, N), 1, SLICED, nondiff=("node", "shift"))
+    xs = _inputs(11)
+    out_e, (gx_e, gnode_e, gshift_e, gpar_e) = _run(every, xs)
+    out_c, (gx_c, gnode_c, gshift_c, gpar_c) = _run(const, xs)
+    for a, b in zip(out_c, out_e, strict=True):
+        np.testing.assert_array_equal(a, b)
+    np.testing.assert_array_equal(gx_c, gx_e)
+    np.testing.assert_array_equal(gpar_c, gpar_e)
+    assert np.abs(gnode_e).max() > 0 and np.abs(gshift_e).max() > 0  # what the constants leave out
+    assert not np.any(gnode_c) and not np.any(gshift_c)
+    with pytest.raises(ValueError, match="not inputs"):
+        split_jax_kernel(_toy, 2, (B, N), 1, SLICED, nondiff=("y",))
+
+
+def test_a_rematerialised_forward_launch_is_not_run_again(monkeypatch):
+    """The adjoint launch needs the inputs only (it replays the forward code): under ``jax.checkpoint`` the
+    value and gradient launch the kernel forward once and its adjoint once per block, not the forward a
+    second time to hand its outputs to the adjoint."""
+    from warpwear.diff.split_kernel import split_jax_kernel
+
+    jax.config.update("jax_enable_x64", True)
+    jnp = jax.numpy
+    split = split_jax_kernel(_toy, 2, (B, N), 1, SLICED)
+    mask, x, node, shift, params = _inputs(3)
+
+    def f(x):  # a scan over two blocks, each a checkpoint, as the cycle's field kernel runs
+        def block(_, xb):
+            return None, split(mask, xb, node, shift, params, 1)
+
+        y, z = jax.lax.scan(jax.checkpoint(block), None, jnp.stack([x, 2 * x]))[1]
+        return jnp.sum(y * y) + jnp.sum(jnp.sin(z))
+
+    grad = jax.jit(jax.value_and_grad(f))
+    grad(x)[1].block_until_ready()  # compiled, the module loaded
+    launches = []
+    launch = wp.launch
+
+    def counted(kernel, *args, **kw):
+        if kernel.key == _toy.key:
+            launches.append(bool(kw.get("adjoint", False)))
+        return launch(kernel, *args, **kw)
+
+    monkeypatch.setattr(wp, "launch", counted)
+    v, g = grad(x)
+    g.block_until_ready()
+    parts = len(launches) // 2
+    assert parts >= 1 and sorted(launches) == [False] * parts + [True] * parts
+    v_ref, g_ref = jax.value_and_grad(f)(x)
+    assert float(v) == float(v_ref)
+    np.testing.assert_array_equal(np.asarray(g), np.asarray(g_ref))

@@ -275,20 +275,27 @@ class Equilibrium:
 
         def fwd(inputs):
             free_values, face, bary = solve(inputs)
-            (outs, R), vjp = jax.vjp(lambda fv, inp: cf.solved(fv, inp, face, bary), free_values, inputs)
-            return outs, (inputs, outs[0], R, vjp)
+            outs = cf.solved(free_values, inputs, face, bary)[0]
+            return outs, (inputs, free_values, face, bary, outs[0])
 
         def bwd(res, cot):
-            inputs, poses, R, vjp = res
+            inputs, free_values, face, bary, poses = res
             nf = len(cf.free)
             shapes = (jax.ShapeDtypeStruct((cf.K, nf, nf), jnp.float64),) * 2
             D, L = jax.pure_callback(eq._host_jacobian, shapes, poses, *host_args(inputs))
+
+            def vjp_of(part, g):
+                # the VJP of the outputs (0) or of the residual (1) alone, so that the cotangent of the other
+                # is a symbolic zero, never a zero array sent through the field kernel's adjoint; its forward
+                # pass is dead code (the field kernel's blocks are checkpoints, their adjoints need the inputs)
+                f = lambda fv, inp: cf.solved(fv, inp, face, bary)[part]  # noqa: E731
+                return jax.vjp(f, free_values, inputs)[1](g)
+
             # explicit dependence of the outputs, and their cotangent on the free components
-            g_free, g_explicit = vjp((cot, jnp.zeros_like(R)))
+            g_free, g_explicit = vjp_of(0, cot)
             lam = cyclic_adjoint(D, L, g_free)
             # implicit dependence through the equilibrium: -lambda^T dR/dtheta
-            zeros = jax.tree_util.tree_map(jnp.zeros_like, cot)
-            _, g_implicit = vjp((zeros, -lam))
+            _, g_implicit = vjp_of(1, -lam)
             return (jax.tree_util.tree_map(jnp.add, g_explicit, g_implicit),)
 
         equilibrium.defvjp(fwd, bwd)

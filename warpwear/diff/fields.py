@@ -5,11 +5,10 @@ The foot points of the nodes on the femur (faces and barycentric coordinates) co
 and are held constant: the kernel corrects the given projection by one Newton step of the continuous
 normal projection onto the smooth (Phong) femur, so that its derivative is that of the projection itself
 (exact at the converged foot point) and the penetration is measured along the blended normal field as
-in the Warp solve. The foot face of every node is gathered from the (constant) femoral mesh in JAX and
-handed to ``kernels/contact_fields.py::contact_fields_local`` as per-node corners and corner normals, with
-the rotations of the poses per increment, ``block`` increments per launch in a ``jax.lax.scan`` over the
-increments. Pairs beyond the reach of any contact (FAR_FIELD, three quarters of a cycle's) are not
-projected: the kernel takes their sliding only.
+in the Warp solve. ``kernels/contact_fields.py::contact_fields_local`` reads the foot face of every node
+from the (constant) femoral mesh, which has no adjoint, and takes the rotations of the poses per
+increment, ``block`` increments per launch in a ``jax.lax.scan`` over the increments. Pairs beyond the
+reach of any contact (FAR_FIELD, three quarters of a cycle's) are not projected: the kernel takes their sliding only.
 
 Units: mm, N, MPa; poses in mm and rad, moments in N mm.
 """
@@ -22,7 +21,6 @@ import numpy as np
 
 from ..contact.loads import external_generalized_force, restraint_generalized_force
 from ..frame import DOF_INDEX, DOF_IS_ANGLE, DOF_SIGN, rotation
-from ..kernels.contact_newton import FAR_FIELD
 
 __all__ = ["kernels", "default_block", "CycleFields"]
 
@@ -37,11 +35,14 @@ def _jax():
 #: The arguments of ``contact_fields_local`` indexed by the node (the axis of its launch split over the
 #: cores on the CPU) and which of their axes is the node's; the poses, rotations and parameters are shared
 _FIELD_SLICES = {
-    **dict.fromkeys(("face", "bary", "corners", "corner_normals"), 1),
+    **dict.fromkeys(("face", "bary"), 1),
     **dict.fromkeys(("nodes", "node_normals", "node_areas", "node_thickness"), 0),
     **dict.fromkeys(("penetration", "pressure", "contact_fraction", "normal_force", "friction_force"), 1),
     **dict.fromkeys(("slip", "generalized_force"), 1),
 }
+
+#: The inputs of ``contact_fields_local`` with no adjoint: the held foot points and the femoral mesh
+_FIELD_CONSTANTS = ("face", "bary", "fverts", "fnormals", "ffaces")
 
 #: The same for the wear density of a wear law (``kernels/wear.py::wear_kernels``): its parameters shared
 _WEAR_SLICES = {
@@ -65,7 +66,9 @@ def kernels(K: int, N: int, block: int, law):
 
     init_warp()
     return {
-        "fields": split_jax_kernel(contact_fields_local, 7, (block, N), 1, _FIELD_SLICES),
+        "fields": split_jax_kernel(
+            contact_fields_local, 7, (block, N), 1, _FIELD_SLICES, nondiff=_FIELD_CONSTANTS
+        ),
         "wear": split_jax_kernel(law.kernels[1], 1, (K, N), 1, _WEAR_SLICES),
         "creep": wp.jax_kernel(increment_kernel(), num_outputs=1, enable_backward=True, launch_dims=(N,)),
     }
@@ -97,6 +100,12 @@ class CycleFields:
             "corner_normals": jnp.asarray(femur.corner_normals.reshape(-1, 3, 3)),
             "faces": jnp.asarray(femur.faces.astype(np.int32)),
         }
+        #: the same for the field kernel: corner normals face by face (3 rows per face)
+        self.femur_mesh = (
+            jnp.asarray(femur.vertices),
+            jnp.asarray(femur.corner_normals.reshape(-1, 3)),
+            jnp.asarray(femur.faces.astype(np.int32)),
+        )
 
     def prescribed(self, ch):
         """Poses (K, 6) [mm, rad] with the prescribed components from the channels and the free ones 0."""
@@ -134,19 +143,17 @@ class CycleFields:
         B = self.block
         N = geometry[0].shape[0]
         k = kernels(self.K, N, B, self.wear_law)["fields"]
-        fem = self.femur
+        fverts, fnormals, ffaces = self.femur_mesh
         nodes, normals, areas, thickness = geometry
 
         def one(_, xs):
             f, b, q, qp = xs
-            fi = jnp.where(f <= -2, -f - 2, f)
-            fi = jnp.where((fi < 0) | (f == int(FAR_FIELD)), 0, fi)  # no face to gather: any will do
-            corners = fem["verts"][fem["faces"][fi]]  # (B, N, 3, 3): rows are the corners
             o = k(
                 f,
                 b,
-                corners,
-                fem["corner_normals"][fi],
+                fverts,
+                fnormals,
+                ffaces,
                 rotation(q, xp=jnp),  # once per increment, not per node (nor its adjoint)
                 rotation(qp, xp=jnp),
                 q,
@@ -161,9 +168,9 @@ class CycleFields:
             return None, (o[1], o[2], o[5], o[6])
 
         blocks = lambda a: a.reshape(self.K // B, B, *a.shape[1:])  # noqa: E731
-        # each block is a checkpoint: its VJP keeps only the block's inputs and launches the field kernel
-        # again in the backward pass, instead of holding the gathered femur faces and every kernel output
-        # of the whole cycle (about 0.4 GB at the default mesh and 200 increments)
+        # each block is a checkpoint: its VJP keeps only the block's inputs (the field kernel's adjoint needs
+        # no output of its forward launch: split_kernel), not every kernel output of the whole cycle (about
+        # 0.4 GB at the default mesh and 200 increments)
         body = jax.checkpoint(one) if self.remat else one
         _, outs = jax.lax.scan(body, None, tuple(blocks(a) for a in (face, bary, poses, prev)))
         return tuple(o.reshape(self.K, *o.shape[2:]) for o in outs)

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import functools
 import inspect
+import threading
 
 __all__ = ["split_jax_kernel", "MIN_WORK"]
 
@@ -57,7 +58,7 @@ class _SplitLaunches:
     """The forward and adjoint launches of one kernel from JAX, split along ``axis`` of the launch: the
     bodies of the two ``jax_callable`` (their arguments: warp arrays of XLA's buffers)."""
 
-    def __init__(self, kernel, num_outputs: int, dims: tuple, axis: int, sliced: dict, min_work: int):
+    def __init__(self, kernel, num_outputs: int, dims: tuple, axis: int, sliced: dict, min_work: int, nondiff=()):
         args = kernel.adj.args
         self.kernel, self.dims, self.axis, self.sliced, self.min_work = kernel, dims, axis, sliced, min_work
         self.names = [a.label for a in args]
@@ -65,7 +66,13 @@ class _SplitLaunches:
         self.n_out = num_outputs
         self.n_in = len(args) - num_outputs
         self.static = [i for i in range(self.n_in) if not _is_array(self.types[i])]
-        self.diff = [i for i in range(self.n_in) if i not in self.static]
+        unknown = set(nondiff) - set(self.names[: self.n_in])
+        if unknown:
+            raise ValueError(f"split_jax_kernel: nondiff names {sorted(unknown)} that are not inputs")
+        #: array inputs with no adjoint (constants: their adjoint arrays are NULL in the adjoint launch)
+        self.nondiff = [i for i in range(self.n_in) if self.names[i] in nondiff and i not in self.static]
+        self.diff = [i for i in range(self.n_in) if i not in self.static and i not in self.nondiff]
+        self._scratch = threading.local()
         missing = [n for n in self.names[self.n_in :] if n not in sliced]
         if missing:
             raise ValueError(f"split_jax_kernel: the outputs {missing} must be sliced along the launch axis")
@@ -90,10 +97,36 @@ class _SplitLaunches:
 
         self._launch(arguments, xs[self.diff[0]].device)
 
-    def backward(self, *xs) -> None:
-        n_in, n_args = self.n_in, len(self.names)
-        inputs, outputs = xs[:n_in], xs[n_in:n_args]
-        adj_out, adj_in = xs[n_args : n_args + self.n_out], xs[n_args + self.n_out :]
+    def _kept(self, role: str, shapes: tuple, device) -> list:
+        """Per-thread buffers of the adjoint launch shaped as ``shapes`` (Warp shapes of the outputs):
+        ``"outputs"`` (never read, contents undefined) or ``"zeros"`` (the cotangents of outputs whose
+        cotangent is a symbolic zero: zeroed once, and the adjoint launch only reads them). Kept per thread and
+        shape: fresh pages of a new buffer, faulted in on the first write, cost as much as the launch work
+        they save."""
+        import warp as wp
+
+        kept = self._scratch.__dict__.setdefault(role, {})
+        key = (shapes, str(device))
+        if key not in kept:
+            make = wp.zeros if role == "zeros" else wp.empty
+            types = self.types[self.n_in :]
+            kept[key] = [make(sh, dtype=t.dtype, device=device) for sh, t in zip(shapes, types, strict=True)]
+        return kept[key]
+
+    def backward(self, zero: tuple, shapes: tuple, *xs) -> None:
+        """The adjoint launch: ``xs`` = the inputs, the cotangents of the outputs not in ``zero`` (the mask
+        of outputs whose cotangent is a symbolic zero), the adjoints of the differentiable inputs. The
+        outputs are not handed in: the adjoint launch replays the forward code and never reads an output (the
+        kernels called through here only write theirs), so that no forward launch runs to make them
+        (``jax.checkpoint`` would, once per VJP)."""
+        n_in = self.n_in
+        inputs = xs[:n_in]
+        n_given = self.n_out - sum(zero)
+        given, adj_in = iter(xs[n_in : n_in + n_given]), xs[n_in + n_given :]
+        device = inputs[self.diff[0]].device
+        zeros = self._kept("zeros", shapes, device)
+        adj_out = [zeros[j] if z else next(given) for j, z in enumerate(zero)]
+        outputs = self._kept("outputs", shapes, device)
         for g in adj_in:
             g.zero_()
         own: dict = {}  # the first index of a part -> (the shared adjoint, the part's buffer)
@@ -109,8 +142,9 @@ class _SplitLaunches:
                     buf = wp.zeros_like(g)
                     own.setdefault(r0, []).append((g, buf))
                     grads.append(buf)
-            for i in self.static:  # Warp takes an adjoint argument for every input: a scalar stands for it
-                grads.insert(i, inputs[i])
+            # Warp takes an adjoint argument for every input: a scalar stands for it, NULL for a constant
+            for i in sorted(self.static + self.nondiff):
+                grads.insert(i, inputs[i] if i in self.static else None)
             return {
                 "inputs": [x if i in self.static else self.part(i, x, r0, r1) for i, x in enumerate(inputs)],
                 "outputs": [self.part(n_in + j, y, r0, r1) for j, y in enumerate(outputs)],
@@ -119,58 +153,78 @@ class _SplitLaunches:
                 "adjoint": True,
             }
 
-        self._launch(arguments, inputs[self.diff[0]].device)
+        self._launch(arguments, device)
         for r0 in sorted(own):  # in the order of the parts: the same sum on every run
             for g, buf in own[r0]:
                 g_np = g.numpy()  # a view of the CPU array (parts exist on the CPU only)
                 g_np += buf.numpy()
 
-    def callables(self):
-        """The two ``warp.jax_callable``: forward (inputs -> outputs) and adjoint (inputs, outputs,
-        cotangents of the outputs -> cotangents of the array inputs)."""
+    def forward_callable(self):
+        """The forward ``warp.jax_callable``: inputs -> outputs."""
+        import warp as wp
+
+        def forward(*xs):  # a plain function: jax_callable reads the signature given to it
+            self.forward(*xs)
+
+        return wp.jax_callable(_annotated(forward, self.types, self.names), num_outputs=self.n_out)
+
+    @functools.cache  # noqa: B019 (one per kernel of a problem, kept with it)
+    def adjoint_callable(self, zero: tuple, shapes: tuple):
+        """The adjoint ``warp.jax_callable`` of the outputs whose cotangent is not a symbolic zero
+        (``zero``: the mask; ``shapes``: the Warp shapes of the outputs): inputs, those cotangents ->
+        cotangents of the differentiable array inputs."""
         import warp as wp
 
         names, types, n_in = self.names, self.types, self.n_in
-
-        def forward(*xs):  # plain functions: jax_callable reads the signature given to them
-            self.forward(*xs)
+        outs = [j for j in range(self.n_out) if not zero[j]]
 
         def backward(*xs):
-            self.backward(*xs)
+            self.backward(zero, shapes, *xs)
 
-        fwd = wp.jax_callable(_annotated(forward, types, names), num_outputs=self.n_out)
-        bwd_types = types + types[n_in:] + [types[i] for i in self.diff]
-        bwd_names = names + [f"adj_{n}" for n in names[n_in:]] + [f"adj_{names[i]}" for i in self.diff]
-        bwd = wp.jax_callable(_annotated(backward, bwd_types, bwd_names), num_outputs=len(self.diff))
-        return fwd, bwd
+        bwd_types = types[:n_in] + [types[n_in + j] for j in outs] + [types[i] for i in self.diff]
+        bwd_names = (
+            names[:n_in] + [f"adj_{names[n_in + j]}" for j in outs] + [f"adj_{names[i]}" for i in self.diff]
+        )
+        return wp.jax_callable(_annotated(backward, bwd_types, bwd_names), num_outputs=len(self.diff))
+
+    def warp_shape(self, i: int, shape: tuple) -> tuple:
+        """The Warp shape of argument ``i`` of JAX shape ``shape`` (less the inner dimensions of a vector or
+        matrix type)."""
+        inner = len(getattr(self.types[i].dtype, "_shape_", ()))
+        return tuple(shape[: len(shape) - inner])
 
     def adjoint_dims(self, xs) -> dict:
         """The Warp shapes of the cotangents of the array inputs ``xs`` (their JAX shapes less the inner
         dimensions of a vector or matrix type)."""
-        out = {}
-        for i in self.diff:
-            inner = len(getattr(self.types[i].dtype, "_shape_", ()))
-            out[f"adj_{self.names[i]}"] = tuple(xs[i].shape[: xs[i].ndim - inner])
-        return out
+        return {f"adj_{self.names[i]}": self.warp_shape(i, xs[i].shape) for i in self.diff}
 
 
 def split_jax_kernel(
-    kernel, num_outputs: int, launch_dims: tuple, axis: int, sliced: dict, *, min_work: int = MIN_WORK
+    kernel,
+    num_outputs: int,
+    launch_dims: tuple,
+    axis: int,
+    sliced: dict,
+    *,
+    min_work: int = MIN_WORK,
+    nondiff: tuple = (),
 ):
     """``kernel`` as a differentiable JAX function of its inputs (scalars static, as for
     ``warp.jax_kernel``), launched over ``launch_dims`` and split on the CPU along the launch axis
     ``axis`` where it has at least ``min_work`` threads; ``sliced`` maps the name of every array argument
-    indexed by that axis (every output must be) to the axis of the array that it indexes. Returns the tuple
-    of outputs."""
+    indexed by that axis (every output must be) to the axis of the array that it indexes. The inputs named
+    in ``nondiff`` are constants: their cotangent is zero, and the adjoint launch has no adjoint arrays for
+    them. Returns the tuple of outputs."""
     import jax
     import warp as wp
+    from jax.custom_derivatives import SymbolicZero
 
     from ..warp_runtime import init_warp
 
     init_warp()
     dims = tuple(int(d) for d in launch_dims)
-    sp = _SplitLaunches(kernel, num_outputs, dims, axis, sliced, min_work)
-    fwd_call, bwd_call = sp.callables()
+    sp = _SplitLaunches(kernel, num_outputs, dims, axis, sliced, min_work, nondiff)
+    fwd_call = sp.forward_callable()
     static = tuple(sp.static)
 
     @functools.partial(jax.custom_vjp, nondiff_argnums=static)
@@ -178,17 +232,28 @@ def split_jax_kernel(
         return tuple(fwd_call(*xs))
 
     def call_fwd(*xs):
-        outs = tuple(fwd_call(*xs))
-        return outs, (tuple(xs[i] for i in sp.diff), outs)
+        # the residuals are the inputs only: the adjoint launch does not read the outputs, so that a
+        # rematerialised forward (jax.checkpoint) is dead code that JAX and XLA remove
+        xs = [getattr(x, "value", x) for x in xs]  # symbolic_zeros: the arguments come as CustomVJPPrimal
+        return tuple(fwd_call(*xs)), tuple(x for i, x in enumerate(xs) if i not in static)
 
     def call_bwd(*rest):
-        statics, (values, outs), cot = rest[: len(static)], rest[len(static)], rest[len(static) + 1]
+        statics, values, cot = rest[: len(static)], rest[len(static)], rest[len(static) + 1]
         xs = list(values)
         for i, v in zip(static, statics, strict=True):
             xs.insert(i, v)
-        return tuple(bwd_call(*xs, *outs, *cot, output_dims=sp.adjoint_dims(xs)))
+        # outputs the caller does not differentiate come as symbolic zeros: no zero array of XLA's to fill
+        # and hand in (a kept one, zeroed once, stands for it)
+        zero = tuple(isinstance(c, SymbolicZero) for c in cot)
+        none = tuple(None for i in range(sp.n_in) if i not in sp.static)
+        if all(zero):
+            return none
+        shapes = tuple(sp.warp_shape(sp.n_in + j, getattr(c, "aval", c).shape) for j, c in enumerate(cot))
+        given = [c for c, z in zip(cot, zero, strict=True) if not z]
+        grads = iter(sp.adjoint_callable(zero, shapes)(*xs, *given, output_dims=sp.adjoint_dims(xs)))
+        return tuple(next(grads) if i in sp.diff else None for i in range(sp.n_in) if i not in sp.static)
 
-    call.defvjp(call_fwd, call_bwd)
+    call.defvjp(call_fwd, call_bwd, symbolic_zeros=True)
     whole = wp.jax_kernel(kernel, num_outputs=num_outputs, enable_backward=True, launch_dims=dims)
 
     def dispatch(*xs):
