@@ -17,6 +17,13 @@ the parts (whole in each) is the sum of every part's: each part accumulates into
 on every run with the same thread count, and differs from one launch's only by the rounding of that sum
 (1e-16 relative). With one thread (:func:`warpwear.warp_runtime.set_cpu_threads`) a launch is whole and
 everything is one launch's; where JAX runs on a GPU the function is ``warp.jax_kernel``'s own.
+
+The adjoint launch is given the inputs and the cotangents only: it replays the forward code and writes the
+outputs to buffers of its own (the kernels called through here never read an output), so that under
+``jax.checkpoint`` no forward launch runs again to hand its outputs over. Inputs named ``nondiff``
+(constants: the femoral mesh, the held foot points) have NULL adjoint arrays in it. Outputs the caller
+does not differentiate come as symbolic zeros and are read from a zeroed buffer kept per thread, not
+filled by XLA and handed in.
 """
 
 from __future__ import annotations
