@@ -180,3 +180,33 @@ def test_a_rematerialised_forward_launch_is_not_run_again(monkeypatch):
     v_ref, g_ref = jax.value_and_grad(f)(x)
     assert float(v) == float(v_ref)
     np.testing.assert_array_equal(np.asarray(g), np.asarray(g_ref))
+
+
+def test_an_output_not_differentiated_is_a_kept_zero_that_stays_zero(threads):
+    """The cotangent of an output the caller does not use comes as a symbolic zero and is read from a
+    zeroed buffer kept between launches: gradients of one output, again and again, are those of the
+    whole launch of ``warp.jax_kernel`` (a buffer the adjoint wrote to would change the later ones)."""
+    from warpwear.diff.split_kernel import split_jax_kernel
+
+    jax.config.update("jax_enable_x64", True)
+    jnp = jax.numpy
+    whole = wp.jax_kernel(_toy, num_outputs=2, enable_backward=True, launch_dims=(B, N))
+    split = split_jax_kernel(_toy, 2, (B, N), 1, SLICED)
+    mask, x, node, shift, params = _inputs(5)
+
+    def of_y(op):
+        return jax.jit(jax.grad(lambda x: jnp.sum(op(mask, x, node, shift, params, 1)[0] ** 2)))
+
+    def of_z(op):
+        return jax.jit(jax.grad(lambda x: jnp.sum(jnp.sin(op(mask, x, node, shift, params, 1)[1]))))
+
+    threads(1)
+    ref_y, ref_z = (
+        np.asarray(of_y(lambda *a: tuple(whole(*a)))(x)),
+        np.asarray(of_z(lambda *a: tuple(whole(*a)))(x)),
+    )
+    assert np.abs(ref_y).max() > 0 and np.abs(ref_z).max() > 0
+    gy, gz = of_y(split), of_z(split)
+    for _ in range(3):
+        np.testing.assert_array_equal(np.asarray(gy(x)), ref_y)
+        np.testing.assert_array_equal(np.asarray(gz(x)), ref_z)
