@@ -40,7 +40,13 @@ def tangent_basis(n, xp=None):
 
 def _along(v, d):
     """Components of the vectors ``v`` (..., N, m) along the per-node directions ``d`` (N, m)."""
-    return (v * d).sum(axis=-1)
+    # summed component by component rather than reduced over the last axis: XLA's CPU backend hands a
+    # reduction over an axis of 2 or 3 to YNNPACK, 10-20 ms for each (K, N) array of a wear step's VJP
+    # (its elementwise fusion takes a fraction of that); the result differs only by the rounding of the sum
+    out = v[..., 0] * d[:, 0]
+    for j in range(1, v.shape[-1]):
+        out = out + v[..., j] * d[:, j]
+    return out
 
 
 def work_vectors(p, slip, normals):
@@ -49,8 +55,9 @@ def work_vectors(p, slip, normals):
     jnp = _jax().numpy
     w = 0.5 * (p + jnp.roll(p, 1, axis=0))
     t1, t2 = tangent_basis(normals, jnp)
-    # products summed over the last axis rather than einsum: XLA's CPU backend lowers "kni,ni->kn" to a
-    # batched dot over the nodes, with two transposes of the (K, N, 3) array (about 0.2 s a wear step)
+    # products summed component by component (_along) rather than einsum: XLA's CPU backend lowers
+    # "kni,ni->kn" to a batched dot over the nodes, with two transposes of the (K, N, 3) array (about 0.2 s
+    # a wear step)
     return jnp.stack([w * _along(slip, t1), w * _along(slip, t2)], -1)
 
 
