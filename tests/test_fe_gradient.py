@@ -201,3 +201,19 @@ def test_fe_creep_and_diagnosis_say_they_need_the_foundation(fe):
         sensitivity(_config(), wear_loop=True, progress=False)
     with pytest.raises(ConfigError, match='model = "ef"'):
         TestModel(_config(), test_cycles=1e6, weigh_cycles=[0.0, 1e6], frequency_Hz=1.0)
+
+
+def test_the_backward_pass_does_not_solve_the_contact_problems_again(monkeypatch):
+    """The FE fields solve the increments' contact problems on the host: the equilibrium's backward pass
+    applies the forward pass's linearisation, so a value and gradient solves them once (tracing the VJPs
+    of the outputs and of the residual apart, as the elastic foundation's does, would solve them twice
+    more, from other warm starts)."""
+    import warpwear.diff.fe_fields as ff
+    from warpwear.diff import CycleProblem
+
+    calls = []
+    solve = ff.FEContactLayer.solve
+    monkeypatch.setattr(ff.FEContactLayer, "solve", lambda self, *a: calls.append(1) or solve(self, *a))
+    prob = CycleProblem(_config())  # traced after the patch: its callbacks call the counted solve
+    jax.value_and_grad(lambda th: prob.cycle(th)["volume_mm3"])(prob.default_parameters())
+    assert len(calls) == 1

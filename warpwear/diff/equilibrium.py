@@ -275,11 +275,15 @@ class Equilibrium:
 
         def fwd(inputs):
             free_values, face, bary = solve(inputs)
-            outs = cf.solved(free_values, inputs, face, bary)[0]
-            return outs, (inputs, free_values, face, bary, outs[0])
+            solved = lambda fv, inp: cf.solved(fv, inp, face, bary)  # noqa: E731
+            if cf.solves_on_host:  # keep the linearisation: tracing it again would solve again
+                (outs, R), vjp = jax.vjp(solved, free_values, inputs)
+                return outs, (inputs, free_values, face, bary, outs[0], (vjp, R))
+            outs = solved(free_values, inputs)[0]
+            return outs, (inputs, free_values, face, bary, outs[0], None)
 
         def bwd(res, cot):
-            inputs, free_values, face, bary, poses = res
+            inputs, free_values, face, bary, poses, kept = res
             nf = len(cf.free)
             shapes = (jax.ShapeDtypeStruct((cf.K, nf, nf), jnp.float64),) * 2
             D, L = jax.pure_callback(eq._host_jacobian, shapes, poses, *host_args(inputs))
@@ -288,6 +292,10 @@ class Equilibrium:
                 # the VJP of the outputs (0) or of the residual (1) alone, so that the cotangent of the other
                 # is a symbolic zero, never a zero array sent through the field kernel's adjoint; its forward
                 # pass is dead code (the field kernel's blocks are checkpoints, their adjoints need the inputs)
+                if kept is not None:  # the forward pass's linearisation, the other cotangent zero
+                    vjp, R = kept
+                    zero = jax.tree_util.tree_map(jnp.zeros_like, (cot, R)[1 - part])
+                    return vjp((g, zero) if part == 0 else (zero, g))
                 f = lambda fv, inp: cf.solved(fv, inp, face, bary)[part]  # noqa: E731
                 return jax.vjp(f, free_values, inputs)[1](g)
 

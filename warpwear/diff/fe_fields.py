@@ -126,6 +126,10 @@ class FECycleFields(CycleFields):
     """:class:`CycleFields` of a finite-element inlay (module docstring). ``model``: the
     :class:`~warpwear.fe.contact.FiniteElementInlay` the equilibrium is solved with."""
 
+    #: the fields solve the increments' contact problems on the host: their linearisation is kept from the
+    #: forward pass, not traced again in the backward pass (which would solve them again)
+    solves_on_host = True
+
     def __init__(self, bc, femur, knee_side, contact, free, block, wear_law, model):
         super().__init__(bc, femur, knee_side, contact, free, block, wear_law)
         self.layer = FEContactLayer(model)

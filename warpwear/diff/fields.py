@@ -83,6 +83,11 @@ def default_block(K: int, target: int = 20) -> int:
 class CycleFields:
     """Poses, contact fields and residual of the cycle of one loading on one femur, in JAX."""
 
+    #: whether :meth:`solved` solves anything on the host (a callback the backward pass must not repeat):
+    #: not here, so that the equilibrium's backward pass traces the VJPs of its outputs and of its residual
+    #: apart (their forward launches dead code) instead of keeping one linearisation
+    solves_on_host = False
+
     def __init__(self, bc, femur, knee_side: str, contact, free, block: int, wear_law):
         jnp = _jax().numpy
         self.bc = bc
