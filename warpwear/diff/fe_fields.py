@@ -173,15 +173,15 @@ class FECycleFields(CycleFields):
         B = self.block
         N = geometry[0].shape[0]
         k = _kernel(B, N)
-        fem = self.femur
+        fverts, fnormals, ffaces = self.femur_mesh
+        face_normals = fnormals.reshape(-1, 3, 3)  # rows: the corner normals of a face
         nodes, normals = geometry[0], geometry[1]
 
         def one(_, xs):
             f, b, q, qp = xs
             fi = jnp.where(f <= -2, -f - 2, f)
             fi = jnp.where((fi < 0) | (f == int(FAR_FIELD)), 0, fi)  # no face to gather: any will do
-            corners = fem["verts"][fem["faces"][fi]]
-            o = k(f, b, corners, fem["corner_normals"][fi], rotation(q, xp=jnp), rotation(qp, xp=jnp), q, qp,
+            o = k(f, b, fverts[ffaces[fi]], face_normals[fi], rotation(q, xp=jnp), rotation(qp, xp=jnp), q, qp,
                   nodes, normals, cparams)  # fmt: skip
             return None, tuple(o)
 

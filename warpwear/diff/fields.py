@@ -8,7 +8,8 @@ normal projection onto the smooth (Phong) femur, so that its derivative is that 
 in the Warp solve. ``kernels/contact_fields.py::contact_fields_local`` reads the foot face of every node
 from the (constant) femoral mesh, which has no adjoint, and takes the rotations of the poses per
 increment, ``block`` increments per launch in a ``jax.lax.scan`` over the increments. Pairs beyond the
-reach of any contact (FAR_FIELD, three quarters of a cycle's) are not projected: the kernel takes their sliding only.
+reach of any contact (FAR_FIELD, three quarters of a cycle's) are not projected: the kernel takes their
+sliding only.
 
 Units: mm, N, MPa; poses in mm and rad, moments in N mm.
 """
@@ -97,15 +98,11 @@ class CycleFields:
         self.side = 1.0 if knee_side == "right" else -1.0
         self.contact_law = contact.law_id
         self.wear_law = wear_law
-        #: rematerialise the field kernel block by block in the backward pass (less memory, one more
-        #: forward launch per block and VJP)
+        #: rematerialise the field kernel block by block in the backward pass: less memory; no more launches
+        #: here (the split kernel's adjoint needs only the inputs), one more forward launch per block and VJP
+        #: for the finite-element twin's ``warp.jax_kernel``
         self.remat = True
-        self.femur = {
-            "verts": jnp.asarray(femur.vertices),
-            "corner_normals": jnp.asarray(femur.corner_normals.reshape(-1, 3, 3)),
-            "faces": jnp.asarray(femur.faces.astype(np.int32)),
-        }
-        #: the same for the field kernel: corner normals face by face (3 rows per face)
+        #: the femoral mesh: vertices [mm], corner normals face by face (3 rows per face), faces
         self.femur_mesh = (
             jnp.asarray(femur.vertices),
             jnp.asarray(femur.corner_normals.reshape(-1, 3)),
