@@ -155,6 +155,26 @@ def test_contact_solution_is_the_quadratic_programmes_and_smooth():
     assert np.all(hi[~A] == 0) and np.all(lo[~A] == 0)
 
 
+def test_warm_start_from_a_lifted_femur_keeps_its_contact():
+    """A warm start from the solution before the femur lifted by a fraction of the deflections (every
+    gap of the patch opens a little) gives the cold start's forces, in fewer iterations over ten such
+    problems: the first step keeps the contact it starts from (a semismooth step from there would drop
+    every node and take one iteration more than the cold start)."""
+    rng, C, _, flex = _random_contact_problem(60)
+    onset, warm_iterations, cold_iterations = 1e-3, 0, 0
+    for _ in range(10):
+        g = rng.standard_normal(len(C)) + 1.0  # most nodes in contact
+        before = solve_contact(flex, g, np.diag(C), onset, tol_mm=1e-12)
+        lifted = g - 1e-2 * np.abs(before.deflection_mm).max()
+        assert np.all((lifted - before.deflection_mm)[before.active] < 0)  # every gap of the old patch open
+        cold = solve_contact(flex, lifted, np.diag(C), onset, tol_mm=1e-12)
+        warm = solve_contact(flex, lifted, np.diag(C), onset, before.force_N, tol_mm=1e-12)
+        assert np.allclose(warm.force_N, cold.force_N, rtol=0, atol=1e-9 * cold.force_N.max())
+        assert np.array_equal(warm.active, cold.active)
+        warm_iterations, cold_iterations = warm_iterations + warm.iterations, cold_iterations + cold.iterations
+    assert warm_iterations <= 0.85 * cold_iterations
+
+
 def test_banded_contact_solution_is_the_full_one():
     """Solved on the nodes within a band of contact and checked on the rest, the contact problem gives the
     full solve's forces, active set and deflections, also where a node outside the band is pulled into

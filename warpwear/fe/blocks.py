@@ -24,6 +24,11 @@ BLOCK_BYTES = 1 << 30
 BLOCK_GROWTH = 1.5
 
 
+def _square(block: np.ndarray, index: np.ndarray) -> np.ndarray:
+    """``block[np.ix_(index, index)]``, gathered as whole rows and then columns (2-3x faster)."""
+    return block.take(index, axis=0).take(index, axis=1)
+
+
 class FlexibilityBlocks:
     """``S[nodes][:, nodes]`` per increment from ``gather(rows, cols)`` (the whole flexibility's), served from
     the block that increment gathered last where it holds every node asked for. Safe for threads that
@@ -42,7 +47,7 @@ class FlexibilityBlocks:
         if kept is not None:
             pos = kept[1][nodes]
             if np.all(pos >= 0):
-                return kept[2][np.ix_(pos, pos)]
+                return _square(kept[2], pos)
             union = np.union1d(kept[0], nodes)
             held = union if len(union) <= BLOCK_GROWTH * len(nodes) else np.sort(nodes)
         else:
@@ -57,7 +62,7 @@ class FlexibilityBlocks:
                 pos[held] = np.arange(len(held))
                 self._blocks[k] = (held, pos, block)
                 self._bytes += block.nbytes
-        return block[np.ix_(pos[nodes], pos[nodes])] if keep else self._gather(nodes, nodes)
+        return _square(block, pos[nodes]) if keep else self._gather(nodes, nodes)
 
     @property
     def nbytes(self) -> int:

@@ -69,6 +69,12 @@ class FiniteElementInlay(ElasticFoundation):
     mesh reach; without it the columns have the surface's thickness along the tibial axis.
     """
 
+    #: A wear step after the first starts from the first step's poses (``WearSimulation._predict``): on the
+    #: built-in implant under ISO 14243-1 (``studies/bench_fe.py``, 2-core CPU) the second step converged in
+    #: 4 Newton iterations, 6.6 s, against 12.0 s for the sequential sweep of a cold start, whose every
+    #: increment solves its contact problems one at a time
+    warm_start_after_first_step = True
+
     def __init__(
         self,
         femur: FemurSurface,

@@ -71,10 +71,28 @@ def _ramp(x: np.ndarray, delta: float) -> tuple[np.ndarray, np.ndarray]:
     return rho, xc / delta
 
 
+def _warm_linearisation(f, x, k, r, drho, delta):
+    """The residual and slope the first Newton step from a previous solution ``f`` takes: a node that
+    carried force keeps the linear law ``f / k = x - delta / 2`` of a node fully in contact, wherever its
+    gap ``x`` [mm] now lies. Semismooth Newton would drop every node whose gap opened, however slightly
+    (``rho' = 0`` there): a femur lifted by a thousandth of a millimetre (one Newton iteration of the
+    cycle) opens the gaps of the whole patch, and the first step threw the warm start away, to take the
+    iterations of a cold start. The step is Newton's on the linear law over the previous contact (the
+    primal-dual active-set start of Hintermueller, Ito & Kunisch, SIAM J Optim 13, 2002); the later steps
+    are the semismooth Newton steps of the rounded law, so the solution is the same."""
+    held = (f > 0) & (x < delta)
+    if not held.any():
+        return r, drho
+    r = np.where(held, f / k - (x - 0.5 * delta), r)
+    return r, np.where(held, 1.0, drho)
+
+
 def _operators(flexibility, n: int):
-    """``times(rows, cols, v) = S[rows][:, cols] @ v`` (``rows`` None: every node) and ``block(A) = S_AA``
-    from a gather ``flexibility(rows, cols)`` or from the dense (n, n) matrix itself, where a product is one
-    matrix-vector product with ``v`` scattered into a zero vector rather than a gather of columns."""
+    """``times(rows, cols, v) = S[rows][:, cols] @ v`` (``rows`` None: every node) and
+    ``shifted(A, d) = S_AA + diag(d)``, a new array (F-contiguous or the transpose of one: it is symmetric)
+    that LAPACK may factorise in place, from a gather ``flexibility(rows, cols)`` or from the dense (n, n)
+    matrix itself, where a product is one matrix-vector product with ``v`` scattered into a zero vector
+    rather than a gather of columns."""
     if isinstance(flexibility, np.ndarray):
         S = flexibility
 
@@ -84,13 +102,31 @@ def _operators(flexibility, n: int):
             out = S @ z
             return out if rows is None else out[rows]
 
-        return times, lambda A: S[np.ix_(A, A)]
+        def shifted(A, d):
+            # a copy, shifted in place; whole rows, then columns: 2-3x faster than S[np.ix_(A, A)]
+            M = S.take(A, axis=0).take(A, axis=1)
+            M[np.diag_indices(len(A))] += d
+            return M
+
+        return times, shifted
     every = np.arange(n)
 
     def times(rows, cols, v):
         return flexibility(every if rows is None else rows, cols) @ v
 
-    return times, lambda A: flexibility(A, A)
+    def shifted(A, d):  # the caller's block may be a view of its matrix: copied before the shift
+        M = np.array(flexibility(A, A), order="F")
+        M[np.diag_indices(len(A))] += d
+        return M
+
+    return times, shifted
+
+
+def _factor(M: np.ndarray):
+    """The lower Cholesky factor of the symmetric ``M`` (``cho_factor``'s), computed in ``M``'s memory:
+    a C-contiguous ``M`` is handed over as its transpose, the same matrix in the order LAPACK takes without
+    a copy (the factor is the one of a copy, to the bit)."""
+    return cho_factor(M.T if M.flags.c_contiguous else M, lower=True, overwrite_a=True, check_finite=False)
 
 
 def solve_contact(
@@ -111,7 +147,7 @@ def solve_contact(
     n = len(g)
     k = 1.0 / (INTERFACE_FRACTION * np.asarray(self_flexibility))
     delta = onset_mm / (1.0 + 0.5 / INTERFACE_FRACTION)
-    times, block = _operators(flexibility, n)
+    times, shifted = _operators(flexibility, n)
     f = np.zeros(n) if f0 is None else np.where(np.asarray(f0) > 0, f0, 0.0)
 
     def state(f):
@@ -127,6 +163,8 @@ def solve_contact(
         err = float(np.abs(r).max()) if n else 0.0
         if err <= tol_mm:
             break
+        if iterations == 1 and f0 is not None:
+            r, drho = _warm_linearisation(f, g - u, k, r, drho, delta)
         A = np.flatnonzero(drho > 0)
         # Newton: a node with rho' = 0 has f = 0 next; on A, (D^-1 + S_AA) df_A = -r_A k / D - S_AZ df_Z
         step = -f.copy()
@@ -137,7 +175,7 @@ def solve_contact(
             if len(leave):
                 rhs -= times(A, leave, step[leave])
             try:
-                H = cho_factor(block(A) + np.diag(Dinv), lower=True, check_finite=False)
+                H = _factor(shifted(A, Dinv))
             except LinAlgError:
                 break
             last = (A, Dinv, H)
@@ -155,7 +193,7 @@ def solve_contact(
         if last is not None and np.array_equal(last[0], A) and np.array_equal(last[1], Dinv):
             factor = last[2]  # the last step's matrix, to the bit (no node on the rounded onset moved)
         else:
-            factor = cho_factor(block(A) + np.diag(Dinv), lower=True, check_finite=False)
+            factor = _factor(shifted(A, Dinv))
     return ContactSolution(force_N=f, active=active, deflection_mm=u, factor=factor, iterations=iterations)
 
 

@@ -85,15 +85,19 @@ class WearSimulation:
         """The current articulating surface: the original one displaced by wear and creep."""
         return self.base.displaced(state.wear_mm + state.creep_mm)
 
-    @staticmethod
-    def _predict(state: WearState) -> np.ndarray | None:
+    def _predict(self, state: WearState) -> np.ndarray | None:
         """Start poses of the next step: the last poses moved on by the change over the last step (every
         step moves the surface by about the same depth, so the poses change by about the same amount).
-        ``None`` (a cold start) until two steps give that change: from the first step's poses alone the
-        cyclic Newton needs as many iterations as the sequential sweep of a cold start costs, and it can
-        stall where a free degree of freedom is near-singular under light load (ISO 14243-1 at 6.5 %)."""
-        if state.poses is None or state.poses_before is None:
+        ``None`` (a cold start) until two steps give that change, unless the model's
+        ``warm_start_after_first_step`` says the first step's poses are the better start: for the elastic
+        foundation, from the first step's poses alone the cyclic Newton needs as many iterations as the
+        sequential sweep of a cold start costs, and it can stall where a free degree of freedom is
+        near-singular under light load (ISO 14243-1 at 6.5 %); for the finite-element inlay they converge
+        in about four iterations, where the sweep costs twice that (:class:`~warpwear.fe.FiniteElementInlay`)."""
+        if state.poses is None:
             return None
+        if state.poses_before is None:
+            return state.poses if getattr(self.model, "warm_start_after_first_step", False) else None
         return state.poses + (state.poses - state.poses_before)
 
     def step(self, state: WearState) -> tuple[WearState, object, CycleWear]:
