@@ -8,7 +8,6 @@ import os
 import numpy as np
 import pytest
 import trimesh
-from scipy.linalg import cho_solve
 
 from warpwear.contact.model import ContactParams
 from warpwear.errors import ConfigError, MeshError
@@ -150,7 +149,7 @@ def test_contact_solution_is_the_quadratic_programmes_and_smooth():
     hi = solve_contact(flex, g + dg, np.diag(C), 1e-2, tol_mm=1e-13).force_N
     lo = solve_contact(flex, g - dg, np.diag(C), 1e-2, tol_mm=1e-13).force_N
     A = base.active
-    predicted = cho_solve(base.factor, dg[A])
+    predicted = base.solve_tangent(dg[A])
     assert np.allclose((hi - lo)[A] / 2, predicted, atol=1e-5 * np.abs(predicted).max())
     assert np.all(hi[~A] == 0) and np.all(lo[~A] == 0)
 
@@ -173,6 +172,30 @@ def test_warm_start_from_a_lifted_femur_keeps_its_contact():
         assert np.array_equal(warm.active, cold.active)
         warm_iterations, cold_iterations = warm_iterations + warm.iterations, cold_iterations + cold.iterations
     assert warm_iterations <= 0.85 * cold_iterations
+
+
+def test_kept_factor_solves_nearby_active_sets():
+    """The contact solver's kept factorisation solves ``S_AA + diag(d)`` for active sets that lost, gained
+    or changed the slope of a few nodes as a new factorisation would, and declines larger changes."""
+    from warpwear.fe.lcp import _Factorised, _operators
+
+    rng, C, _, _ = _random_contact_problem(80)
+    _, gather, shifted = _operators(C, len(C))
+    A0 = np.sort(rng.choice(len(C), 48, replace=False))
+    d0 = rng.random(48) + 0.1
+    kept = _Factorised(A0, d0, gather, shifted)
+    others = np.setdiff1d(np.arange(len(C)), A0)
+    for removed, added, changed in ((0, 0, 0), (2, 0, 0), (0, 3, 0), (2, 2, 1), (1, 0, 2)):
+        keep = np.ones(48, dtype=bool)
+        keep[rng.choice(48, removed, replace=False)] = False
+        A = np.union1d(A0[keep], rng.choice(others, added, replace=False))
+        d = np.where(np.isin(A, A0), 0.0, rng.random(len(A)) + 0.1)
+        d[np.isin(A, A0)] = d0[np.searchsorted(A0, A[np.isin(A, A0)])]
+        d[rng.choice(np.flatnonzero(np.isin(A, A0)), changed, replace=False)] *= 2.0
+        b = rng.standard_normal(len(A))
+        x = kept.solve(A, d, b)
+        assert np.allclose(x, np.linalg.solve(C[np.ix_(A, A)] + np.diag(d), b), rtol=1e-10, atol=1e-12)
+    assert kept.solve(A0[7:], d0[7:], np.ones(41)) is None  # 7 of 48 nodes: a new factorisation
 
 
 def test_banded_contact_solution_is_the_full_one():
@@ -200,7 +223,7 @@ def test_banded_contact_solution_is_the_full_one():
         assert np.allclose(b.force_N, full.force_N, atol=1e-9)
         assert np.allclose(b.deflection_mm, full.deflection_mm, atol=1e-9)
         A = np.flatnonzero(full.active)
-        assert np.allclose(cho_solve(b.factor, np.eye(len(A))), cho_solve(full.factor, np.eye(len(A))), atol=1e-9)
+        assert np.allclose(b.solve_tangent(np.eye(len(A))), full.solve_tangent(np.eye(len(A))), atol=1e-9)
     # the fallback was needed: a node in contact whose rigid penetration is negative (outside a band of 0)
     assert full.active[1] and g[1] < 0.0
     # the check screened by the lower bound -lift sum(f) of the deflections: the same solution, the
@@ -231,7 +254,7 @@ def test_banded_contact_solution_is_the_full_one():
     assert all(r == c for r, c in calls) and np.isnan(b.deflection_mm[far < -0.5]).all()
     # no node in reach: nothing in contact, no factor
     none = solve_banded(flex, -1.0 - np.abs(g), np.diag(C), 1e-3, band_mm=0.5)
-    assert not none.active.any() and none.factor is None and np.all(none.force_N == 0)
+    assert not none.active.any() and none.solve_tangent is None and np.all(none.force_N == 0)
 
 
 def test_hertz_contact_radius_and_peak_pressure():

@@ -194,7 +194,8 @@ class BatchWearSimulation:
             bc = sim.bc
             run.view.set_time_step(1.0 / (bc.frequency_Hz * bc.increments))
             initial = run.initial = sim._predict(run.state)
-            params = sim.attempt_params(initial)  # a warm start capped, as in WearSimulation.step
+            # a warm start capped, as in WearSimulation.step
+            params = sim.attempt_params(initial, sim.warm_cap(len(run.state.history)))
             try:
                 poses = start_poses(run.view, bc, params, initial)
             except WarpwearError as err:

@@ -11,8 +11,8 @@ forces (``warpwear.fe.contact``) in place of the foundation law, so that ``Cycle
    nodal forces ``f`` and the deflections ``u = S f`` of the nodes near the femur, on the host, through a
    ``jax.custom_vjp``: on the nodes in contact ``A`` the problem is the smooth ``(D_A^-1 + S_AA) df_A =
    dg_A`` (``D``: the slope of the rounded onset), so the adjoint is
-   ``g_bar_A = (D_A^-1 + S_AA)^-1 (f_bar_A + S_{A,near} u_bar)`` with the Cholesky factor of the forward
-   solve, zero elsewhere. The forces scale with the modulus at fixed ``g`` (``S ~ 1/E`` and the interface
+   ``g_bar_A = (D_A^-1 + S_AA)^-1 (f_bar_A + S_{A,near} u_bar)`` with the forward solve's factorisation
+   (``ContactSolution.solve_tangent``), zero elsewhere. The forces scale with the modulus at fixed ``g`` (``S ~ 1/E`` and the interface
    flexibility is a fixed fraction of ``S``), the deflections not at all;
 3. in JAX, as the Warp path's ``FiniteElementInlay.fields``: pressure ``f / A``, the deformed overlap and
    the contact fraction of the nodal cell from it, the generalised forces ``f b``.
@@ -97,7 +97,7 @@ class FEContactLayer:
             F[k, near] = sol.force_N
             U[k, near] = sol.deflection_mm
             self._warm[k] = F[k].copy()
-            kept.append((near, near[sol.active], sol.factor))
+            kept.append((near, near[sol.active], sol.solve_tangent))
         ratio = self._ratio(confined_MPa)
         self._kept = ((g.tobytes(), face.tobytes()), ratio, kept)
         return F * ratio, U, diag[None] * F
@@ -106,8 +106,6 @@ class FEContactLayer:
         """``g_bar`` (K, N) from the cotangents of :meth:`solve`'s three outputs: on the nodes in contact
         ``A`` of each increment, ``(D_A^-1 + S_AA)^-1 (F_bar_A + S_{A,near} u_bar)`` with ``F_bar`` the
         cotangent of the forces at the build modulus (module docstring)."""
-        from scipy.linalg import cho_solve
-
         g, face = np.asarray(g, dtype=float), np.asarray(face)
         if self._kept is None or self._kept[0] != (g.tobytes(), face.tobytes()):
             self.solve(g, face, confined_MPa)  # another cycle was solved since
@@ -116,9 +114,9 @@ class FEContactLayer:
         u_bar = np.asarray(u_bar, dtype=float)
         S = self.model.elastic.flexibility
         g_bar = np.zeros_like(g)
-        for k, (near, A, factor) in enumerate(kept):
-            if factor is not None and len(A):
-                g_bar[k, A] = cho_solve(factor, F_bar[k, A] + S(A, near) @ u_bar[k, near], check_finite=False)
+        for k, (near, A, solve) in enumerate(kept):
+            if solve is not None and len(A):
+                g_bar[k, A] = solve(F_bar[k, A] + S(A, near) @ u_bar[k, near])
         return g_bar
 
 

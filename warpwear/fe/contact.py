@@ -32,7 +32,6 @@ import functools
 from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
-from scipy.linalg import cho_solve
 
 from ..contact.model import ContactEvaluation, ContactFields, ContactParams, ElasticFoundation
 from ..geometry.surface import FemurSurface, InlaySurface
@@ -68,12 +67,6 @@ class FiniteElementInlay(ElasticFoundation):
     ``inlay_mesh`` is the closed inlay (``trimesh.Trimesh``, tibial frame) whose back the columns of the
     mesh reach; without it the columns have the surface's thickness along the tibial axis.
     """
-
-    #: A wear step after the first starts from the first step's poses (``WearSimulation._predict``): on the
-    #: built-in implant under ISO 14243-1 (``studies/bench_fe.py``, 2-core CPU) the second step converged in
-    #: 4 Newton iterations, 6.6 s, against 12.0 s for the sequential sweep of a cold start, whose every
-    #: increment solves its contact problems one at a time
-    warm_start_after_first_step = True
 
     def __init__(
         self,
@@ -262,10 +255,10 @@ class FiniteElementInlay(ElasticFoundation):
         )
         return buf, fb
 
-    def _solve_row(self, g: np.ndarray, k: int):
+    def _solve_row(self, g: np.ndarray, k: int, tangent: bool = True):
         """Nodal normal forces (N,) [N] of one increment from its rigid penetrations (N,) [mm] (the nodes
         within the search radius of the femur; -1e30 elsewhere), with the contact solution and the nodes
-        it was solved on."""
+        it was solved on (``tangent`` False: without the solve with the nodes in contact)."""
         N = len(g)
         near = np.flatnonzero(g > -1.0e29)
         force = np.zeros(N)
@@ -288,6 +281,7 @@ class FiniteElementInlay(ElasticFoundation):
             tol_mm=self.fe.lcp_tolerance_mm,
             lift=self._lift[near] * self._modulus_ratio,
             deflections=self._overlaps,
+            tangent=tangent,
         )
         force[near] = sol.force_N
         self._active[k] = force  # the warm start of this increment's next solve
@@ -342,7 +336,7 @@ class FiniteElementInlay(ElasticFoundation):
         edge = self.inlay.edge_distance < self.params.edge_width_mm
 
         def one(r: int) -> None:  # an increment's problem touches only its own rows and caches
-            f, lcp = self._solve_row(g[r], int(rows[r]))
+            f, lcp = self._solve_row(g[r], int(rows[r]), tangent=jacobian)
             force[r] = f
             Q[r] = f @ bdir[r]
             if lcp is None:
@@ -356,11 +350,11 @@ class FiniteElementInlay(ElasticFoundation):
             wn[near] = sol.deflection_mm
             stats[r, :3] = (f.sum(), f[edge].sum(), on.sum())
             stats[r, 3] = float((wn[on] / self.inlay.thickness[on]).max()) if on.any() else 0.0
-            if jacobian and lcp["sol"].factor is not None:
+            if jacobian and lcp["sol"].solve_tangent is not None:
                 # df_A/dq = -(D_A^-1 + S_AA)^-1 Phi_A: the condensed stiffness of the nodes in contact,
                 # rounded at the onset as the forces are (warpwear.fe.lcp)
                 A = near[sol.active]
-                df = cho_solve(sol.factor, phi_q[r, A], check_finite=False)
+                df = sol.solve_tangent(phi_q[r, A])
                 Dc[r] = -bdir[r, A].T @ df
 
         # the increments' problems are independent: spread over the cores (the gathers and factorisations

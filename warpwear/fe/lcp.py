@@ -34,6 +34,7 @@ Units: mm, N.
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -59,8 +60,9 @@ class ContactSolution:
     """Nodes in contact (f > 0), bool (n,)."""
     deflection_mm: np.ndarray
     """Normal displacement into the inlay ``S f`` [mm], (n,)."""
-    factor: tuple | None
-    """Cholesky factor of ``D_A^-1 + S_AA`` (``df_A/dg_A`` for the tangent), None without contact."""
+    solve_tangent: Callable[[np.ndarray], np.ndarray] | None
+    """``x -> (D_A^-1 + S_AA)^-1 x`` on the nodes in contact ``A`` (``df_A/dg_A`` for the tangent; ``x``
+    (|A|,) or (|A|, m)), None without contact or where not asked for."""
     iterations: int
 
 
@@ -88,8 +90,8 @@ def _warm_linearisation(f, x, k, r, drho, delta):
 
 
 def _operators(flexibility, n: int):
-    """``times(rows, cols, v) = S[rows][:, cols] @ v`` (``rows`` None: every node) and
-    ``shifted(A, d) = S_AA + diag(d)``, a new array (F-contiguous or the transpose of one: it is symmetric)
+    """``times(rows, cols, v) = S[rows][:, cols] @ v`` (``rows`` None: every node), ``gather(rows, cols) =
+    S[rows][:, cols]`` and ``shifted(A, d) = S_AA + diag(d)``, a new array (F-contiguous or the transpose of one: it is symmetric)
     that LAPACK may factorise in place, from a gather ``flexibility(rows, cols)`` or from the dense (n, n)
     matrix itself, where a product is one matrix-vector product with ``v`` scattered into a zero vector
     rather than a gather of columns."""
@@ -102,13 +104,15 @@ def _operators(flexibility, n: int):
             out = S @ z
             return out if rows is None else out[rows]
 
+        def gather(rows, cols):  # whole rows, then columns: 2-3x faster than S[np.ix_(rows, cols)]
+            return S.take(rows, axis=0).take(cols, axis=1)
+
         def shifted(A, d):
-            # a copy, shifted in place; whole rows, then columns: 2-3x faster than S[np.ix_(A, A)]
-            M = S.take(A, axis=0).take(A, axis=1)
+            M = gather(A, A)  # a copy, shifted in place
             M[np.diag_indices(len(A))] += d
             return M
 
-        return times, shifted
+        return times, gather, shifted
     every = np.arange(n)
 
     def times(rows, cols, v):
@@ -119,7 +123,7 @@ def _operators(flexibility, n: int):
         M[np.diag_indices(len(A))] += d
         return M
 
-    return times, shifted
+    return times, flexibility, shifted
 
 
 def _factor(M: np.ndarray):
@@ -127,6 +131,77 @@ def _factor(M: np.ndarray):
     a C-contiguous ``M`` is handed over as its transpose, the same matrix in the order LAPACK takes without
     a copy (the factor is the one of a copy, to the bit)."""
     return cho_factor(M.T if M.flags.c_contiguous else M, lower=True, overwrite_a=True, check_finite=False)
+
+
+class _Factorised:
+    """Solves with ``M_A = S_AA + diag(d_A)`` for active sets ``A`` near the one factorised, ``A0``.
+
+    A Newton step of the contact problem changes its active set by a few nodes at the edge of the contact
+    (and the slopes of the few on the rounded onset); a new Cholesky factorisation costs ``|A|^3 / 3``, a
+    solve with the kept one ``2 |A0|^2`` per right-hand side. With ``C`` the nodes of ``A`` whose row of
+    ``M`` is unchanged, ``R = A0 - C`` and ``N = A - C``: ``M_CC^-1`` from the factor of ``M_A0`` with
+    the components on ``R`` held at zero (``z = M_A0^-1 (b - E_R mu)``, ``mu`` from the ``|R| x |R|`` block
+    of ``M_A0^-1``), then the Schur complement of ``M_CC`` in ``M_A`` on ``N``: ``|R| + |N| + 1``
+    right-hand sides in one solve. A change of more than ``UPDATE_FRACTION`` of the nodes is factorised
+    afresh."""
+
+    #: the largest ``(|R| + |N|) / |A0|`` solved with the kept factor (its cost is that of a new
+    #: factorisation at about a sixth)
+    UPDATE_FRACTION = 0.125
+
+    def __init__(self, A: np.ndarray, d: np.ndarray, gather, shifted):
+        self.A, self.d, self._gather = A, d, gather
+        self.H = _factor(shifted(A, d))
+
+    def matches(self, A: np.ndarray, d: np.ndarray) -> bool:
+        return np.array_equal(self.A, A) and np.array_equal(self.d, d)
+
+    def _split(self, A: np.ndarray, d: np.ndarray):
+        """(rows of ``A`` kept, their positions in ``A0``, the positions of ``R``), or None where the change
+        is larger than ``UPDATE_FRACTION``."""
+        A0 = self.A
+        at = np.minimum(np.searchsorted(A0, A), len(A0) - 1)
+        keep = (A0[at] == A) & (self.d[at] == d)
+        posR = np.setdiff1d(np.arange(len(A0)), at[keep], assume_unique=True)
+        if len(posR) + np.count_nonzero(~keep) > self.UPDATE_FRACTION * len(A0):
+            return None
+        return keep, at[keep], posR
+
+    def near(self, A: np.ndarray, d: np.ndarray) -> bool:
+        """Does :meth:`solve` solve with ``A`` and ``d`` (rather than return None)?"""
+        return self.matches(A, d) or self._split(A, d) is not None
+
+    def solve(self, A: np.ndarray, d: np.ndarray, b: np.ndarray) -> np.ndarray | None:
+        """``M_A^-1 b`` (``b`` (|A|,) or (|A|, m)), or None where ``A`` and ``d`` differ too much from the
+        factorised ones."""
+        if self.matches(A, d):
+            return cho_solve(self.H, b, check_finite=False)
+        split = self._split(A, d)
+        if split is None:
+            return None
+        keep, posC, posR = split
+        C, N = A[keep], A[~keep]
+        b2 = b.reshape(len(A), -1)
+        nR, nN, m = len(posR), len(N), b2.shape[1]
+        B = np.zeros((len(self.A), nR + nN + m))
+        B[posR, np.arange(nR)] = 1.0
+        M_CN = self._gather(C, N) if nN else np.zeros((len(C), 0))
+        B[posC, nR : nR + nN] = M_CN
+        B[posC, nR + nN :] = b2[keep]
+        Z = cho_solve(self.H, B, check_finite=False)
+        if nR:  # hold the components on R at zero: M_CC^-1 of the other columns
+            W = Z[:, :nR]
+            Z = Z[:, nR:] - W @ np.linalg.solve(W[posR], Z[posR, nR:])
+        Y, xC = Z[posC, :nN], Z[posC, nN:]
+        x = np.empty((len(A), m))
+        if nN:
+            Sc = self._gather(N, N) - M_CN.T @ Y
+            Sc[np.diag_indices(nN)] += d[~keep]
+            xN = np.linalg.solve(Sc, b2[~keep] - M_CN.T @ xC)
+            xC = xC - Y @ xN
+            x[~keep] = xN
+        x[keep] = xC
+        return x.reshape(b.shape)
 
 
 def solve_contact(
@@ -138,16 +213,18 @@ def solve_contact(
     *,
     tol_mm: float = 1e-9,
     max_iter: int = 60,
+    tangent: bool = True,
 ) -> ContactSolution:
     """Forces of the ``n`` nodes with rigid penetrations ``g`` (n,) [mm] (module docstring).
 
     ``flexibility(rows, cols)`` gives ``S[rows][:, cols]`` [mm/N] of these nodes (or ``flexibility`` is the
     dense (n, n) ``S``), ``self_flexibility`` (n,) its diagonal; ``f0`` (n,) a previous solution to start from. Converged when ``|f / k - rho(x)|`` is
-    below ``tol_mm`` at every node (a penetration error) [mm]."""
+    below ``tol_mm`` at every node (a penetration error) [mm]. ``tangent`` False: no solve with the nodes in
+    contact (``ContactSolution.solve_tangent`` None)."""
     n = len(g)
     k = 1.0 / (INTERFACE_FRACTION * np.asarray(self_flexibility))
     delta = onset_mm / (1.0 + 0.5 / INTERFACE_FRACTION)
-    times, shifted = _operators(flexibility, n)
+    times, gather, shifted = _operators(flexibility, n)
     f = np.zeros(n) if f0 is None else np.where(np.asarray(f0) > 0, f0, 0.0)
 
     def state(f):
@@ -158,7 +235,7 @@ def solve_contact(
 
     u, drho, r = state(f)
     iterations = 0
-    last = None  # (A, D_A^-1, factor) of the last Newton step
+    kept = None  # the last factorisation (_Factorised)
     for iterations in range(1, max_iter + 1):  # noqa: B007 (the count is returned)
         err = float(np.abs(r).max()) if n else 0.0
         if err <= tol_mm:
@@ -174,12 +251,14 @@ def solve_contact(
             rhs = -r[A] * k[A] * Dinv
             if len(leave):
                 rhs -= times(A, leave, step[leave])
-            try:
-                H = _factor(shifted(A, Dinv))
-            except LinAlgError:
-                break
-            last = (A, Dinv, H)
-            step[A] = cho_solve(H, rhs, check_finite=False)
+            x = None if kept is None else kept.solve(A, Dinv, rhs)
+            if x is None:
+                try:
+                    kept = _Factorised(A, Dinv, gather, shifted)
+                except LinAlgError:
+                    break
+                x = kept.solve(A, Dinv, rhs)
+            step[A] = x
         # full steps (the active set settles in a few, as in a semismooth Newton method); damped ones
         # should a node keep switching between in and out of contact
         f = f + (1.0 if iterations <= max_iter // 2 else 0.5) * step
@@ -187,14 +266,13 @@ def solve_contact(
     f = np.maximum(f, 0.0)  # a converged node out of contact may sit at -tol k
     active = f > 0
     A = np.flatnonzero(active)
-    factor = None
-    if len(A):
+    solve = None
+    if len(A) and tangent:
         Dinv = 1.0 / (k[A] * np.maximum(drho[A], 1e-300))
-        if last is not None and np.array_equal(last[0], A) and np.array_equal(last[1], Dinv):
-            factor = last[2]  # the last step's matrix, to the bit (no node on the rounded onset moved)
-        else:
-            factor = _factor(shifted(A, Dinv))
-    return ContactSolution(force_N=f, active=active, deflection_mm=u, factor=factor, iterations=iterations)
+        if kept is None or not kept.near(A, Dinv):
+            kept = _Factorised(A, Dinv, gather, shifted)
+        solve = functools.partial(kept.solve, A, Dinv)
+    return ContactSolution(force_N=f, active=active, deflection_mm=u, solve_tangent=solve, iterations=iterations)
 
 
 def solve_banded(
@@ -209,16 +287,17 @@ def solve_banded(
     max_iter: int = 60,
     lift: np.ndarray | None = None,
     deflections: bool = True,
+    tangent: bool = True,
 ) -> ContactSolution:
     """:func:`solve_contact` of the ``n`` nodes, solved on those with ``g > -band_mm`` and checked on the
-    rest (module docstring): the forces, active set and deflections of all ``n`` nodes, the factor of the
+    rest (module docstring): the forces, active set and deflections of all ``n`` nodes, the solve with the
     nodes in contact (in their order among the ``n``).
 
     ``lift`` (n,) [mm/N]: the largest upward deflection of each node under a unit force at any node
     (``max_j max(-S_ij, 0)``), which bounds its deflection under the forces ``f >= 0`` from below by
     ``-lift_i sum(f)``; with it and ``deflections=False``, a node outside the band whose rigid penetration
     stays below that bound is clear without its deflection being computed (it is NaN in the solution),
-    and only the others are checked."""
+    and only the others are checked. ``tangent``: as :func:`solve_contact`'s."""
     g = np.asarray(g, dtype=float)
     n = len(g)
     band = np.flatnonzero(g > -band_mm)
@@ -236,6 +315,7 @@ def solve_banded(
             start,
             tol_mm=tol_mm,
             max_iter=max_iter,
+            tangent=tangent,
         )
         A = band[sol.active]
     else:
@@ -256,13 +336,21 @@ def solve_banded(
         full0 = np.zeros(n)
         if sol is not None:
             full0[band] = sol.force_N
-        return solve_contact(flexibility, g, self_flexibility, onset_mm, full0, tol_mm=tol_mm, max_iter=max_iter)
+        return solve_contact(
+            flexibility, g, self_flexibility, onset_mm, full0, tol_mm=tol_mm, max_iter=max_iter, tangent=tangent
+        )
     force = np.zeros(n)
     active = np.zeros(n, dtype=bool)
     if sol is None:
-        return ContactSolution(force_N=force, active=active, deflection_mm=deflection, factor=None, iterations=0)
+        return ContactSolution(
+            force_N=force, active=active, deflection_mm=deflection, solve_tangent=None, iterations=0
+        )
     force[band] = sol.force_N
     active[A] = True
     return ContactSolution(
-        force_N=force, active=active, deflection_mm=deflection, factor=sol.factor, iterations=sol.iterations
+        force_N=force,
+        active=active,
+        deflection_mm=deflection,
+        solve_tangent=sol.solve_tangent,
+        iterations=sol.iterations,
     )

@@ -34,6 +34,11 @@ from .state import RunParams, StepRecord, WearResult, WearState, wear_rate_regre
 _log = logging.getLogger("warpwear.wear")
 #: Newton iterations a warm-started wear step may take before it restarts cold (warm steps take 1 to 5).
 _WARM_ITERATIONS = 8
+#: The same for the second step, started from the first step's poses alone (no change over a step to move
+#: them on by): 2 to 11 iterations, measured on the built-in implant under ISO 14243-1 and -3, level walking,
+#: the bench example and the Grand Challenge implant (0.1-1.2 s against 0.5-2.2 s for a cold start, 2-core
+#: CPU, elastic foundation; 4 iterations, 6.6 s against 12.0 s, with the finite-element inlay)
+_FIRST_WARM_ITERATIONS = 16
 
 __all__ = ["RunParams", "StepRecord", "WearState", "WearResult", "WearSimulation", "wear_rate_regression"]
 
@@ -85,19 +90,15 @@ class WearSimulation:
         """The current articulating surface: the original one displaced by wear and creep."""
         return self.base.displaced(state.wear_mm + state.creep_mm)
 
-    def _predict(self, state: WearState) -> np.ndarray | None:
+    @staticmethod
+    def _predict(state: WearState) -> np.ndarray | None:
         """Start poses of the next step: the last poses moved on by the change over the last step (every
-        step moves the surface by about the same depth, so the poses change by about the same amount).
-        ``None`` (a cold start) until two steps give that change, unless the model's
-        ``warm_start_after_first_step`` says the first step's poses are the better start: for the elastic
-        foundation, from the first step's poses alone the cyclic Newton needs as many iterations as the
-        sequential sweep of a cold start costs, and it can stall where a free degree of freedom is
-        near-singular under light load (ISO 14243-1 at 6.5 %); for the finite-element inlay they converge
-        in about four iterations, where the sweep costs twice that (:class:`~warpwear.fe.FiniteElementInlay`)."""
+        step moves the surface by about the same depth, so the poses change by about the same amount); after
+        the first step, its poses (:data:`_FIRST_WARM_ITERATIONS`); ``None`` (a cold start) before it."""
         if state.poses is None:
             return None
         if state.poses_before is None:
-            return state.poses if getattr(self.model, "warm_start_after_first_step", False) else None
+            return state.poses
         return state.poses + (state.poses - state.poses_before)
 
     def step(self, state: WearState) -> tuple[WearState, object, CycleWear]:
@@ -109,16 +110,22 @@ class WearSimulation:
         # model, as in a resumed run, evaluates every pair once and finds the same)
         self.model.set_inlay(surface)
         initial = self._predict(state)
-        return self.advance(state, surface, self._solve(initial), t0, initial)
+        return self.advance(state, surface, self._solve(initial, self.warm_cap(len(state.history))), t0, initial)
 
-    def _solve(self, initial: np.ndarray | None):
+    @staticmethod
+    def warm_cap(steps_done: int) -> int:
+        """The most Newton iterations of the warm start of the step after ``steps_done`` steps
+        (:meth:`attempt_params`; the second step starts from the first step's poses alone)."""
+        return _FIRST_WARM_ITERATIONS if steps_done == 1 else _WARM_ITERATIONS
+
+    def _solve(self, initial: np.ndarray | None, cap: int = _WARM_ITERATIONS):
         """The contact cycle of a wear step on the model's current surface from the start poses ``initial``
         (None: a cold start): a warm start capped (:meth:`attempt_params`), then a cold start where it does
         not converge."""
         from ..contact.cycle import solve_contact_cycle
 
         try:
-            return solve_contact_cycle(self.model, self.bc, self.attempt_params(initial), initial=initial)
+            return solve_contact_cycle(self.model, self.bc, self.attempt_params(initial, cap), initial=initial)
         except ConvergenceError:
             if initial is None:
                 raise
@@ -127,14 +134,14 @@ class WearSimulation:
             self.model.reset()
             return solve_contact_cycle(self.model, self.bc, self.solver)
 
-    def attempt_params(self, initial: np.ndarray | None):
+    def attempt_params(self, initial: np.ndarray | None, cap: int = _WARM_ITERATIONS):
         """The solver settings of a wear step's first solve: the configured ones for a cold start; for a
-        warm start (``initial`` poses) at most ``_WARM_ITERATIONS`` Newton iterations, since a warm start
-        converges in a few iterations (the surface moved by 0.01 mm) or not at all, and a cold start
+        warm start (``initial`` poses) at most ``cap`` Newton iterations (:meth:`warm_cap`), since a warm
+        start converges in a few iterations (the surface moved by 0.01 mm) or not at all, and a cold start
         follows (:meth:`step`; the batched runs of :mod:`warpwear.batch` do the same)."""
         if initial is None:
             return self.solver
-        return dataclasses.replace(self.solver, max_iterations=min(_WARM_ITERATIONS, self.solver.max_iterations))
+        return dataclasses.replace(self.solver, max_iterations=min(cap, self.solver.max_iterations))
 
     def advance(
         self, state: WearState, surface, cycle, t0: float, initial: np.ndarray | None = None
@@ -282,7 +289,7 @@ class WearSimulation:
             surface, initial = self.surface(state), state.poses
         self.model.set_inlay(surface)
         self.model.reset()
-        cycle = self._solve(initial)
+        cycle = self._solve(initial, self.warm_cap(len(state.history) - 1))
         return cycle, cycle_wear(cycle.fields, surface, self.wear, self.device)
 
     def _stop(self, state: WearState, exc: Exception | None) -> tuple[str, str]:
