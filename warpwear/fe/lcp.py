@@ -162,7 +162,9 @@ class _Factorised:
         A0 = self.A
         at = np.minimum(np.searchsorted(A0, A), len(A0) - 1)
         keep = (A0[at] == A) & (self.d[at] == d)
-        posR = np.setdiff1d(np.arange(len(A0)), at[keep], assume_unique=True)
+        out = np.ones(len(A0), dtype=bool)
+        out[at[keep]] = False
+        posR = np.flatnonzero(out)  # (masks: np.setdiff1d sorts, a tenth of a solve's time)
         if len(posR) + np.count_nonzero(~keep) > self.UPDATE_FRACTION * len(A0):
             return None
         return keep, at[keep], posR
@@ -246,7 +248,7 @@ def solve_contact(
         # Newton: a node with rho' = 0 has f = 0 next; on A, (D^-1 + S_AA) df_A = -r_A k / D - S_AZ df_Z
         step = -f.copy()
         if len(A):
-            leave = np.setdiff1d(np.flatnonzero(f), A, assume_unique=True)
+            leave = np.flatnonzero((f != 0) & ~(drho > 0))  # forces on nodes leaving the contact
             Dinv = 1.0 / (k[A] * drho[A])
             rhs = -r[A] * k[A] * Dinv
             if len(leave):
@@ -301,7 +303,7 @@ def solve_banded(
     g = np.asarray(g, dtype=float)
     n = len(g)
     band = np.flatnonzero(g > -band_mm)
-    rest = np.setdiff1d(np.arange(n), band, assume_unique=True)
+    rest = np.flatnonzero(~(g > -band_mm))
     start = None if f0 is None else np.asarray(f0)[band]
     if len(band):
         # the band's flexibility gathered once: the Newton iterations read it again and again, and a gather
