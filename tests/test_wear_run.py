@@ -59,6 +59,18 @@ def test_wear_never_decreases_and_steps_move_the_surface_by_the_step_depth(basel
     assert h[0].cycles < h[-2].cycles
 
 
+def test_every_step_after_the_first_starts_warm(baseline):
+    """The first step starts cold (the sequential sweep: no Newton iteration of the whole cycle); the
+    second converges from the first step's poses within its own cap, the later ones from the extrapolated
+    poses within theirs: none falls back to a cold start."""
+    from warpwear.wear.simulate import _FIRST_WARM_ITERATIONS, _WARM_ITERATIONS
+
+    iterations = [r.newton_iterations for r in baseline.state.history]
+    assert iterations[0] == 0
+    assert 1 <= iterations[1] <= _FIRST_WARM_ITERATIONS
+    assert all(1 <= it <= _WARM_ITERATIONS for it in iterations[2:])
+
+
 def test_more_increments_change_the_wear_by_less_than_0_2_percent(baseline):
     """200 against 400 increments per cycle changes the 5-MC wear volume by less than 0.2 %."""
     fine = run_wear(_variant(loading={"increments": 400}))
