@@ -12,8 +12,8 @@ forces (``warpwear.fe.contact``) in place of the foundation law, so that ``Cycle
    ``jax.custom_vjp``: on the nodes in contact ``A`` the problem is the smooth ``(D_A^-1 + S_AA) df_A =
    dg_A`` (``D``: the slope of the rounded onset), so the adjoint is
    ``g_bar_A = (D_A^-1 + S_AA)^-1 (f_bar_A + S_{A,near} u_bar)`` with the forward solve's factorisation
-   (``ContactSolution.solve_tangent``), zero elsewhere. The forces scale with the modulus at fixed ``g`` (``S ~ 1/E`` and the interface
-   flexibility is a fixed fraction of ``S``), the deflections not at all;
+   (``ContactSolution.solve_tangent``), zero elsewhere. The forces scale with the modulus at fixed ``g``
+   (``S ~ 1/E`` and the interface flexibility is a fixed fraction of ``S``), the deflections not at all;
 3. in JAX, as the Warp path's ``FiniteElementInlay.fields``: pressure ``f / A``, the deformed overlap and
    the contact fraction of the nodal cell from it, the generalised forces ``f b``.
 

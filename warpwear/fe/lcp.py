@@ -91,10 +91,10 @@ def _warm_linearisation(f, x, k, r, drho, delta):
 
 def _operators(flexibility, n: int):
     """``times(rows, cols, v) = S[rows][:, cols] @ v`` (``rows`` None: every node), ``gather(rows, cols) =
-    S[rows][:, cols]`` and ``shifted(A, d) = S_AA + diag(d)``, a new array (F-contiguous or the transpose of one: it is symmetric)
-    that LAPACK may factorise in place, from a gather ``flexibility(rows, cols)`` or from the dense (n, n)
-    matrix itself, where a product is one matrix-vector product with ``v`` scattered into a zero vector
-    rather than a gather of columns."""
+    S[rows][:, cols]`` and ``shifted(A, d) = S_AA + diag(d)``, a new array (F-contiguous or the transpose
+    of one: it is symmetric) that LAPACK may factorise in place, from a gather ``flexibility(rows, cols)``
+    or from the dense (n, n) matrix itself, where a product is one matrix-vector product with ``v``
+    scattered into a zero vector rather than a gather of columns."""
     if isinstance(flexibility, np.ndarray):
         S = flexibility
 
@@ -244,11 +244,12 @@ def solve_contact(
             break
         if iterations == 1 and f0 is not None:
             r, drho = _warm_linearisation(f, g - u, k, r, drho, delta)
-        A = np.flatnonzero(drho > 0)
+        on = drho > 0
+        A = np.flatnonzero(on)
         # Newton: a node with rho' = 0 has f = 0 next; on A, (D^-1 + S_AA) df_A = -r_A k / D - S_AZ df_Z
         step = -f.copy()
         if len(A):
-            leave = np.flatnonzero((f != 0) & ~(drho > 0))  # forces on nodes leaving the contact
+            leave = np.flatnonzero((f != 0) & ~on)  # forces on nodes leaving the contact
             Dinv = 1.0 / (k[A] * drho[A])
             rhs = -r[A] * k[A] * Dinv
             if len(leave):
@@ -302,8 +303,8 @@ def solve_banded(
     and only the others are checked. ``tangent``: as :func:`solve_contact`'s."""
     g = np.asarray(g, dtype=float)
     n = len(g)
-    band = np.flatnonzero(g > -band_mm)
-    rest = np.flatnonzero(~(g > -band_mm))
+    inside = g > -band_mm
+    band, rest = np.flatnonzero(inside), np.flatnonzero(~inside)
     start = None if f0 is None else np.asarray(f0)[band]
     if len(band):
         # the band's flexibility gathered once: the Newton iterations read it again and again, and a gather

@@ -118,7 +118,7 @@ class WearSimulation:
         (:meth:`attempt_params`; the second step starts from the first step's poses alone)."""
         return _FIRST_WARM_ITERATIONS if steps_done == 1 else _WARM_ITERATIONS
 
-    def _solve(self, initial: np.ndarray | None, cap: int = _WARM_ITERATIONS):
+    def _solve(self, initial: np.ndarray | None, cap: int):
         """The contact cycle of a wear step on the model's current surface from the start poses ``initial``
         (None: a cold start): a warm start capped (:meth:`attempt_params`), then a cold start where it does
         not converge."""
@@ -134,7 +134,7 @@ class WearSimulation:
             self.model.reset()
             return solve_contact_cycle(self.model, self.bc, self.solver)
 
-    def attempt_params(self, initial: np.ndarray | None, cap: int = _WARM_ITERATIONS):
+    def attempt_params(self, initial: np.ndarray | None, cap: int):
         """The solver settings of a wear step's first solve: the configured ones for a cold start; for a
         warm start (``initial`` poses) at most ``cap`` Newton iterations (:meth:`warm_cap`), since a warm
         start converges in a few iterations (the surface moved by 0.01 mm) or not at all, and a cold start
