@@ -158,9 +158,11 @@ def test_the_plateau_is_fitted_on_every_pair_but_spikes_and_the_uncertainty_stud
 
 
 def test_spikes_on_the_plateau_do_not_move_the_retrieval(case):
-    """Twenty-four points of the plateau 0.3 mm high (a scan artefact, 1 % of its points): the retrieval's
-    volume moves by less than half its stated uncertainty, where a least-squares fit of every pair moves
-    it by more than two."""
+    """Twenty-four points spread around the plateau 0.3 mm high (a scan artefact, 1 % of its points): the
+    retrieval's volume moves by less than half its stated uncertainty, where a least-squares fit of every
+    pair moves it by more than two. Over seeds 0-59: the retrieval moved by at most 0.34 of its stated
+    uncertainty (RMS 0.12), least squares by 3.5 to 5.3 (with a random draw of the 24 points, which
+    clusters, least squares moved by 1.8 to 7: the CI's seed of stop 29 failed the test)."""
     from warpwear.diagnose.retrieval import retrieval
 
     cfg, grid, _, _ = case

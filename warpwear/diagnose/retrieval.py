@@ -23,10 +23,10 @@ uncertainty:
   under noise) the error of the volume was 1.5x its stated uncertainty. Checked by Monte Carlo
   (``python studies/retrieval_uncertainty.py``: 30 synthetic explants, a 0.12-mm dimple 3.5 mm wide,
   20-um scanner noise, random poses; 2026-12-18): RMS error 1.84 mm^3 against a stated 2.05 (RMS z 0.89;
-  77 % within one sigma, 100 % within two), mean error -0.13 mm^3. With 24 spikes 0.3 mm high on the
-  plateau (1 % of its points; ``--explants 6 --spikes 24``): RMS error 2.35 mm^3 against a stated 2.07,
-  where least squares of every pair (``--reference-fit least-squares``) gave 8.44 against 3.70 (RMS z 2.28)
-  and the trimmed fit 3.49 against 3.71. **The plateau must be unworn**: a dimple 5 mm wide reaches 1.2 um into it,
+  77 % within one sigma, 100 % within two), mean error -0.13 mm^3. With 24 spikes 0.3 mm high spread
+  around the plateau (1 % of its points; ``--explants 6 --spikes 24``; 2026-12-18): RMS error 2.29 mm^3
+  against a stated 2.07, where least squares of every pair (``--reference-fit least-squares``) gave 10.3
+  against 3.70 (RMS z 2.78) and the trimmed fit 3.30 against 3.71. **The plateau must be unworn**: a dimple 5 mm wide reaches 1.2 um into it,
   which tilts its fit by 3 mdeg and biases the volume by -0.90 mm^3 (-5 %; the same with noise-free scans);
   there the trimmed fit gave an RMS error of 3.17 against 2.05 (RMS z 1.55; 57 % within one sigma, 83 %
   within two). Noise-free scans in random poses leave 0.34 mm^3 of scatter (the sampling of scan and

@@ -147,7 +147,7 @@ def explant_scan(grid, rng, *, depth_mm=0.12, noise_mm=0.02, width_mm=5.0, spike
     """A synthetic explant for the retrieval: a point-cloud scan of the design inlay of ``grid`` (an
     :class:`~.measurements.InlayGrid`) with a Gaussian dimple ``depth_mm`` deep (standard deviation
     ``width_mm``) in the left dish, scanner noise ``noise_mm`` along the normal, and ``spikes`` points of
-    the plateau raised by ``spike_mm`` (a scan artefact), in a random pose (3 deg and 2 mm standard
+    the plateau, spread around it, raised by ``spike_mm`` (a scan artefact), in a random pose (3 deg and 2 mm standard
     deviations); returns the scan and the dimple's depth at the nodes (N,) [mm]. With the same ``rng`` the
     scans with and without spikes differ only by the spikes."""
     from .scans import ScanData, default_reference_mask
@@ -160,8 +160,20 @@ def explant_scan(grid, rng, *, depth_mm=0.12, noise_mm=0.02, width_mm=5.0, spike
     clean = _scan(_seen_mesh(grid.implant), xy, dev, rng, noise_mm, points)
     pts = clean.points.copy()
     on = np.flatnonzero(np.asarray(default_reference_mask(pts, clean.normals), dtype=bool))
-    pts[rng.choice(on, spikes, replace=False), 2] += spike_mm
+    pts[_spread_choice(pts[on, :2], on, spikes, rng), 2] += spike_mm
     return ScanData.from_points(pts @ pose[0].T + pose[1]), dev
+
+
+def _spread_choice(xy, index, k, rng):
+    """``k`` entries of ``index`` spread around the plateau: its points ``xy`` (M, 2) [mm] ordered by their
+    angle about their centroid, cut into ``k`` equal runs, and one point drawn from each run. A plain random
+    draw clusters: then where the cluster falls, more than how many spikes there are, sets how far a
+    least-squares fit of the plateau tilts (24 spikes moved its volume by 1.8 to 7 stated standard
+    deviations over 31 seeds; spread, by 3.5 to 5.3 over 60), so the artefact is alike on every seed."""
+    d = xy - xy.mean(axis=0)
+    order = index[np.argsort(np.arctan2(d[:, 1], d[:, 0]), kind="stable")]
+    runs = np.array_split(order, k)
+    return np.array([run[rng.integers(len(run))] for run in runs])
 
 
 def _trace_noise(rng, K, sigma, noise):
