@@ -253,6 +253,29 @@ def test_threads_fitting_at_once_share_the_cores_of_a_split_launch():
         rt.set_cpu_threads(None)
 
 
+def test_one_core_is_set_aside_for_a_compilation_beside_the_launches():
+    """``one_core_aside()``: split launches take one thread fewer (never none) while another piece of work
+    (the sensitivity job's compilation) runs, and the setting before is restored after, an error inside
+    too."""
+    import warpwear.warp_runtime as rt
+
+    try:
+        rt.set_cpu_threads(4)
+        with rt.one_core_aside():
+            assert rt.cpu_threads() == 3
+        assert rt.cpu_threads() == 4
+        rt.set_cpu_threads(1)
+        with rt.one_core_aside():
+            assert rt.cpu_threads() == 1
+        rt.set_cpu_threads(None)
+        with pytest.raises(RuntimeError), rt.one_core_aside():
+            assert rt.cpu_threads() == max(1, rt.usable_cores() - 1)
+            raise RuntimeError("the compilation failed")
+        assert rt._CPU_THREADS is None
+    finally:
+        rt.set_cpu_threads(None)
+
+
 def test_the_field_kernel_s_foot_points_leave_out_what_carries_no_load(model, iso1_result):
     """``field_foot_points`` (the Warp kernel ``leave_out_far``) applies the rule of the differentiable
     cycle to the foot kernel's output, as this NumPy statement of it does, to the bit and with one thread

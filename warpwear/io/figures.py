@@ -43,6 +43,17 @@ def _pyplot():
     return plt
 
 
+def import_pyplot_in_background():
+    """Import pyplot (0.7 s on a 2-core CPU) on a daemon thread, for a job that draws its figures after
+    work which leaves the interpreter free (XLA, Warp launches); returns the thread. A later
+    :func:`_pyplot` waits on the module's import lock if the thread has not finished."""
+    import threading
+
+    thread = threading.Thread(target=_pyplot, name="import pyplot", daemon=True)
+    thread.start()
+    return thread
+
+
 # --------------------------------------------------------------------------------------------------
 # Gait cycle
 # --------------------------------------------------------------------------------------------------

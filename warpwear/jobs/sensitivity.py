@@ -212,12 +212,15 @@ def sensitivity(
 
 
 def _compile_in_background(adjoint):
-    """Compile the step VJP in a thread (XLA compiles while the Warp wear run computes: on two or more cores
-    the compilation costs no time); where that fails it is compiled on first use instead."""
+    """Compile the step VJP in a thread (XLA compiles while the Warp wear run computes, whose split launches
+    leave it a core meanwhile: :func:`~warpwear.warp_runtime.one_core_aside`); where that fails it is
+    compiled on first use instead."""
     import threading
 
+    from ..warp_runtime import one_core_aside
+
     def work():
-        with contextlib.suppress(Exception):
+        with contextlib.suppress(Exception), one_core_aside():
             adjoint.compile()
 
     thread = threading.Thread(target=work, name="compile the wear-step adjoint", daemon=True)
@@ -229,6 +232,7 @@ def _through_the_wear_steps(prob, theta, cycles, report: _Progress) -> Sensitivi
     from ..build import wear_simulation
     from ..diff import StepAdjoint, WearRecord, wear_gradient
     from ..diff.fields import kernels
+    from ..io.figures import import_pyplot_in_background
 
     sim = wear_simulation(prob.setup, cycles=cycles)
     record = WearRecord(sim.frequency_Hz)
@@ -243,6 +247,7 @@ def _through_the_wear_steps(prob, theta, cycles, report: _Progress) -> Sensitivi
     cycles, volume = float(res.state.cycles), float(res.wear_volume_mm3)
     del res, sim  # the run's last cycle and its contact model: the backward pass needs only the record
     steps = len(record.steps)
+    import_pyplot_in_background()  # for the figures at the end: the backward pass runs in XLA and Warp
     with report.stage(f"backward pass through the {steps} wear steps"), report.bar(steps, "backward") as bar:
         t0 = time.perf_counter()
         laps = []
