@@ -253,27 +253,35 @@ def test_threads_fitting_at_once_share_the_cores_of_a_split_launch():
         rt.set_cpu_threads(None)
 
 
-def test_one_core_is_set_aside_for_a_compilation_beside_the_launches():
-    """``one_core_aside()``: split launches take one thread fewer (never none) while another piece of work
-    (the sensitivity job's compilation) runs, and the setting before is restored after, an error inside
-    too."""
-    import warpwear.warp_runtime as rt
+def test_a_cycle_s_foot_points_are_taken_again_only_while_they_hold(model, iso1_result):
+    """``field_foot_points(reuse=True)`` right after :meth:`fields` at a cycle's poses takes the foot points
+    that computed (no foot-point launch; what the sensitivity job's record keeps) and gives the arrays a
+    fresh computation gives; after an evaluation, at other poses or on a new surface it computes them."""
+    import dataclasses
 
+    poses, prev = iso1_result.solution.poses, iso1_result.solution.poses_prev
+    model.fields(poses, prev)
+    fresh = model.field_foot_points(poses)
+    model.fields(poses, prev)
+    launches = []
+    foot_points = model.foot_points
+    model.foot_points = lambda *a, **k: launches.append(1) or foot_points(*a, **k)
     try:
-        rt.set_cpu_threads(4)
-        with rt.one_core_aside():
-            assert rt.cpu_threads() == 3
-        assert rt.cpu_threads() == 4
-        rt.set_cpu_threads(1)
-        with rt.one_core_aside():
-            assert rt.cpu_threads() == 1
-        rt.set_cpu_threads(None)
-        with pytest.raises(RuntimeError), rt.one_core_aside():
-            assert rt.cpu_threads() == max(1, rt.usable_cores() - 1)
-            raise RuntimeError("the compilation failed")
-        assert rt._CPU_THREADS is None
+        again = model.field_foot_points(poses, reuse=True)
+        assert not launches
+        assert np.array_equal(again[0], fresh[0]) and np.array_equal(again[1], fresh[1])
+        model.evaluate(poses, prev, jacobian=False)
+        model.field_foot_points(poses, reuse=True)
+        assert len(launches) == 1
+        model.fields(poses, prev)
+        model.field_foot_points(poses + 1e-3, reuse=True)
+        assert len(launches) == 3
+        model.fields(poses, prev)
+        model.set_inlay(dataclasses.replace(model.inlay))
+        model.field_foot_points(poses, reuse=True)
+        assert len(launches) == 5
     finally:
-        rt.set_cpu_threads(None)
+        del model.foot_points
 
 
 def test_the_field_kernel_s_foot_points_leave_out_what_carries_no_load(model, iso1_result):

@@ -164,8 +164,9 @@ def test_adjoint_of_the_wear_run_matches_the_replay_without_solving(smoke_proble
     prob.equilibrium._robust_solve = lambda bc: solves.append(1) or solve(bc)
     try:
         sim = wear_simulation(prob.setup)
-        record = WearRecord(sim.frequency_Hz)
+        record = WearRecord(sim.frequency_Hz, model=sim.model)
         sim.run(on_step=record.on_step)
+        assert len(record.feet) == len(record.steps)  # the run's own foot points, for the adjoint
         theta = prob.default_parameters()
         steps = [(s[0], s[1]) for s in record.steps]
         v, g = jax.value_and_grad(lambda th: replay_wear(prob, th, steps, sim.frequency_Hz)["wear_volume_mm3"])(
@@ -174,8 +175,14 @@ def test_adjoint_of_the_wear_run_matches_the_replay_without_solving(smoke_proble
         assert len(solves) == len(steps)
         adj = wear_gradient(prob, theta, record)
         assert len(solves) == len(steps)
+        record.feet.clear()  # the adjoint computes the foot points itself: the same gradient
+        prob.equilibrium.reset()
+        own = wear_gradient(prob, theta, record)
     finally:
         prob.equilibrium._robust_solve = solve
+    for a, b in zip(jax.tree_util.tree_leaves(adj), jax.tree_util.tree_leaves(own), strict=True):
+        a, b = np.asarray(a), np.asarray(b)
+        assert np.max(np.abs(a - b), initial=0.0) <= 1e-9 * np.max(np.abs(b), initial=0.0)
     assert adj["wear_volume_mm3"] == pytest.approx(float(v), rel=1e-4)
     for grp, name in (
         ("model", "wear_scale"),

@@ -127,22 +127,6 @@ def cpu_threads_shared(workers: int):
         _CPU_THREADS = saved
 
 
-@contextlib.contextmanager
-def one_core_aside():
-    """Within it, a split launch leaves one core to other work of the process (``cpu_threads() - 1``, at
-    least 1); restored after. The sensitivity job compiles its backward pass in a thread within it while
-    the forward wear run launches: with both cores split between the launches, the compilation competed
-    with them and the job took 46.5 and 53.7 s, against 44.2 and 50.9 s with one core aside (alternated,
-    2-core CPU, a slow hour, 2026-12-18; 70-81 s of CPU time against 75-86)."""
-    global _CPU_THREADS
-    saved = _CPU_THREADS
-    set_cpu_threads(max(1, cpu_threads() - 1))
-    try:
-        yield
-    finally:
-        _CPU_THREADS = saved
-
-
 @functools.cache
 def _pool(n: int):
     from concurrent.futures import ThreadPoolExecutor

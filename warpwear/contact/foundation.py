@@ -56,6 +56,7 @@ class ElasticFoundation:
         self._params = wp.zeros((self.runs, 4), dtype=wp.float64, device=d)
         self._build_seed_grid(params.search_radius_mm)
         self._K = -1
+        self._foot_at = None  # (run, digest of the poses) of the last fraction_reach foot points, still held
         self._inlays: list = [None] * self.runs
         self._allocate_nodes(inlay.node_count)
         self._reach = wp.zeros((self.runs, 2), dtype=wp.float64, device=d)  # from the origin and the z axis
@@ -126,6 +127,7 @@ class ElasticFoundation:
             self._allocate_nodes(inlay.node_count)
         old = self._inlays[run]
         self._inlays[run] = inlay
+        self._foot_at = None
         for name, arr in self._node_arrays.items():
             arr[run].assign(np.ascontiguousarray(getattr(inlay, name), dtype=np.float64))
         self._reach_host[run] = [np.linalg.norm(inlay.points[:, :n], axis=1).max() for n in (3, 2)]
@@ -149,6 +151,7 @@ class ElasticFoundation:
     def set_params(self, params: ContactParams, *, run: int | None = None) -> None:
         """Change the contact parameters (modulus, friction, ...) of ``run`` (default: all), keeping
         geometry and caches. The law, search radius and edge width are those of run 0 for all runs."""
+        self._foot_at = None
         for r in range(self.runs) if run is None else (run,):
             self._run_params[r] = params
             self._upload_params(r)
@@ -163,6 +166,7 @@ class ElasticFoundation:
         any seed (the normal projection is unique, and a walk that does not reach it falls back to the
         BVH), and a pair is skipped only where it contributes nothing. The arrays are refilled in place:
         CUDA graphs stay valid."""
+        self._foot_at = None
         if self._K <= 0:
             return
         sel = slice(None) if run is None else run
@@ -179,6 +183,7 @@ class ElasticFoundation:
             return
         d, N, R = self.device, self._node_arrays["points"].shape[1], self.runs
         self._K = K
+        self._foot_at = None
         self._cache = wp.full((R, K, N), -1, dtype=wp.int32, device=d)
         # per pair: lower bound of the clearance and the odometer reading when it was measured
         self._clearance = wp.full((R, K, N), -1.0e30, dtype=wp.float32, device=d)
@@ -247,6 +252,7 @@ class ElasticFoundation:
 
         B = buf["batch"].shape[0]
         d = self.device
+        self._foot_at = None  # the clearances change
         wp.launch(
             kn.advance_odometer,
             dim=B,
@@ -334,19 +340,30 @@ class ElasticFoundation:
         self.caches(K)
         buf = self._pack(poses, poses, np.arange(K), run)
         self.launch_foot_points(buf, self._all_rows(K), fraction_reach=fraction_reach)
+        self._foot_at = (run, _digest(poses)) if fraction_reach else None
         out = self.field_buffers(K)
         return out["contact_face"][run], out["bary"][run]
 
-    def field_foot_points(self, poses: np.ndarray, *, run: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    def field_foot_points(
+        self, poses: np.ndarray, *, run: int = 0, reuse: bool = False
+    ) -> tuple[np.ndarray, np.ndarray]:
         """Foot faces (K, N) and barycentric coordinates (K, N, 3) of ``run`` at ``poses`` for the field kernel
         of the differentiable cycle, as new host arrays: :meth:`foot_points` with ``fraction_reach``, the
-        pairs beyond the reach of contact marked FAR_FIELD or left out (``contact_newton.leave_out_far``)."""
+        pairs beyond the reach of contact marked FAR_FIELD or left out (``contact_newton.leave_out_far``).
+        ``reuse``: where the last foot points this model computed are those (as :meth:`fields` computes
+        them at a converged cycle's poses, and nothing has been evaluated or changed since), take them
+        instead of computing them again (the same arrays)."""
         import warp as wp
 
         from ..kernels import contact_newton as kn
         from ..warp_runtime import launch_split
 
-        face, bary = self.foot_points(poses, run=run, fraction_reach=True)
+        poses = np.asarray(poses, dtype=np.float64)
+        if reuse and self._foot_at == (run, _digest(poses)):
+            out = self.field_buffers(len(poses))
+            face, bary = out["contact_face"][run], out["bary"][run]
+        else:
+            face, bary = self.foot_points(poses, run=run, fraction_reach=True)
         outs = [wp.empty(face.shape, dtype=wp.int32, device=self.device), wp.empty_like(bary)]
         a = self._node_arrays
 
@@ -368,6 +385,7 @@ class ElasticFoundation:
 
         B = buf["batch"].shape[0]
         d = self.device
+        self._foot_at = None  # foot_points sets it after this launch
         wp.launch(
             kn.advance_odometer,
             dim=B,
@@ -476,6 +494,14 @@ class ElasticFoundation:
             device=self.device,
         )
         return out.numpy().min(axis=1)
+
+
+def _digest(poses: np.ndarray) -> bytes:
+    """A fingerprint of an array of poses (its shape and bits)."""
+    import hashlib
+
+    a = np.ascontiguousarray(poses, dtype=np.float64)
+    return hashlib.blake2b(repr(a.shape).encode() + a.tobytes(), digest_size=16).digest()
 
 
 def _vec6d():

@@ -94,6 +94,7 @@ class Equilibrium:
         self._warm: np.ndarray | None = None
         self._replay: dict[int, tuple] = {}  # tag -> (the inputs, or None: assumed; poses)
         self._foot_cache: tuple | None = None  # (digest of the inputs, foot faces and coordinates)
+        self._assumed_foot: tuple | None = None  # the foot points of the next request (assume)
         self._tangent_cache: tuple | None = None  # (digest of the inputs, tangent blocks at the solution)
         self._lock = threading.RLock()
         self._function = self._make()
@@ -118,18 +119,22 @@ class Equilibrium:
         does not depend on what was solved before."""
         self._warm = None
         self._replay.clear()
-        self._foot_cache = self._tangent_cache = None
+        self._foot_cache = self._tangent_cache = self._assumed_foot = None
         self.model.reset()
 
     def forget_replay(self) -> None:
         """Forget the solutions kept by wear step (a new replay starts)."""
         self._replay.clear()
+        self._assumed_foot = None
 
-    def assume(self, tag: int, poses) -> None:
+    def assume(self, tag: int, poses, foot_points=None) -> None:
         """Take ``poses`` (K, 6) [mm, rad] as the solution of the next solve tagged ``tag``, without solving:
         the solution of the same cycle found by the Warp wear run (the adjoint through its steps). Its
-        tangent is evaluated at these poses in the backward pass (one evaluation, no solve)."""
+        tangent is evaluated at these poses in the backward pass (one evaluation, no solve).
+        ``foot_points``: the field kernel's foot points (face, bary) at these poses on the surface of that
+        solve, as the run computed them: the next foot-point request takes them instead of computing them."""
         self._replay[int(tag)] = (None, np.array(poses, dtype=float))
+        self._assumed_foot = foot_points
 
     # -- the Warp side, through callbacks --------------------------------------------------------------
 
@@ -228,6 +233,10 @@ class Equilibrium:
         key = _digest(poses, nodes, normals, areas, thickness)
         if self._foot_cache is not None and self._foot_cache[0] == key:
             return self._foot_cache[1]
+        assumed, self._assumed_foot = self._assumed_foot, None
+        if assumed is not None and assumed[0].shape == np.shape(poses)[:1] + np.shape(nodes)[:1]:
+            self._foot_cache = (key, assumed)  # those of the assumed solution (assume)
+            return assumed
         poses, nodes, normals, areas, thickness = _host(poses, nodes, normals, areas, thickness)
         surf = dataclasses.replace(self.inlay, points=nodes, normals=normals, areas=areas, thickness=thickness)
         self.model.set_inlay(surf)

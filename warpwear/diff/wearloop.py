@@ -110,13 +110,19 @@ def wear_after_cycles(problem, theta=None, *, cycles: float | None = None):
 
 @dataclass
 class WearRecord:
-    """What a Warp wear run solved, step by step: enough to linearise every step again (a few MB)."""
+    """What a Warp wear run solved, step by step: enough to linearise every step again (a few MB a step)."""
 
     frequency_Hz: float
+    model: object = None
+    """The run's contact model: given, the foot points of the field kernel at each step's solution are
+    kept too (:meth:`~warpwear.contact.foundation.ElasticFoundation.field_foot_points` with ``reuse``: those
+    the run computed for its fields), and the adjoint does not compute them again."""
     steps: list = field(default_factory=list)
     """Per step: (cycles_start, n_inc, wear_mm (N,), creep_mm (N,) at its start, poses (K, 6) [mm, rad]).
     No tangent: the solver's is that of its last evaluation, one Newton correction before its solution;
     the adjoint evaluates it at the poses (:meth:`Equilibrium.assume`)."""
+    feet: list = field(default_factory=list)
+    """Per step (with ``model``): the field kernel's foot points, packed (:class:`FootPoints`)."""
     _wear: np.ndarray | None = None
     _creep: np.ndarray | None = None
 
@@ -126,8 +132,38 @@ class WearRecord:
         n = len(state.wear_mm)
         wear0 = self._wear if self._wear is not None else np.zeros(n)
         creep0 = self._creep if self._creep is not None else np.zeros(n)
-        self.steps.append((rec.cycles_start, rec.cycles, wear0, creep0, cycle.solution.poses.copy()))
+        poses = cycle.solution.poses.copy()
+        self.steps.append((rec.cycles_start, rec.cycles, wear0, creep0, poses))
+        if self.model is not None and hasattr(self.model, "field_foot_points"):
+            self.feet.append(FootPoints.pack(*self.model.field_foot_points(poses, reuse=True)))
         self._wear, self._creep = state.wear_mm.copy(), state.creep_mm.copy()
+
+    def foot_points(self, s: int):
+        """The field kernel's foot points (face (K, N), bary (K, N, 3)) of step ``s``, or ``None``."""
+        return self.feet[s].unpack() if s < len(self.feet) else None
+
+
+@dataclass(frozen=True)
+class FootPoints:
+    """Foot points of the field kernel without the pairs left out (face -1: three quarters of a cycle's),
+    which weigh 28 bytes each unpacked (7 MB a step kept against 26 MB at 200 increments x 4583 nodes)."""
+
+    shape: tuple
+    index: np.ndarray
+    """Flat indices (int32) of the pairs kept."""
+    face: np.ndarray
+    bary: np.ndarray
+
+    @classmethod
+    def pack(cls, face: np.ndarray, bary: np.ndarray) -> FootPoints:
+        index = np.flatnonzero(face.ravel() != -1).astype(np.int32)
+        return cls(face.shape, index, face.ravel()[index], bary.reshape(-1, 3)[index])
+
+    def unpack(self) -> tuple[np.ndarray, np.ndarray]:
+        face = np.full(int(np.prod(self.shape)), -1, dtype=np.int32)
+        bary = np.zeros((face.size, 3))
+        face[self.index], bary[self.index] = self.face, self.bary
+        return face.reshape(self.shape), bary.reshape(*self.shape, 3)
 
 
 class StepAdjoint:
@@ -189,7 +225,7 @@ def wear_gradient(
     S = len(record.steps)
     for s in reversed(range(S)):
         start, n_inc, wear0, creep0, poses = record.steps[s]
-        eq.assume(s, poses)
+        eq.assume(s, poses, foot_points=record.foot_points(s))
         args = (theta, wear0, creep0, start, n_inc, s)
         w1, volume, d_theta, g_wear, g_creep = adjoint(*args, g_wear, g_creep, 0.0)
         g_theta = jax.tree_util.tree_map(jnp.add, g_theta, d_theta)

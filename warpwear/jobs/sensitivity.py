@@ -212,15 +212,12 @@ def sensitivity(
 
 
 def _compile_in_background(adjoint):
-    """Compile the step VJP in a thread (XLA compiles while the Warp wear run computes, whose split launches
-    leave it a core meanwhile: :func:`~warpwear.warp_runtime.one_core_aside`); where that fails it is
-    compiled on first use instead."""
+    """Compile the step VJP in a thread (XLA compiles while the Warp wear run computes: on two or more cores
+    the compilation costs no time); where that fails it is compiled on first use instead."""
     import threading
 
-    from ..warp_runtime import one_core_aside
-
     def work():
-        with contextlib.suppress(Exception), one_core_aside():
+        with contextlib.suppress(Exception):
             adjoint.compile()
 
     thread = threading.Thread(target=work, name="compile the wear-step adjoint", daemon=True)
@@ -235,7 +232,7 @@ def _through_the_wear_steps(prob, theta, cycles, report: _Progress) -> Sensitivi
     from ..io.figures import import_pyplot_in_background
 
     sim = wear_simulation(prob.setup, cycles=cycles)
-    record = WearRecord(sim.frequency_Hz)
+    record = WearRecord(sim.frequency_Hz, model=sim.model)
     kernels(prob.K, prob.N, prob.block, prob.wear.spec)  # Warp modules built here, not in the thread
     adjoint = StepAdjoint(prob, theta, sim.frequency_Hz)
     compiling = _compile_in_background(adjoint)
@@ -244,6 +241,7 @@ def _through_the_wear_steps(prob, theta, cycles, report: _Progress) -> Sensitivi
         res = sim.run(progress=report.enabled, on_step=record.on_step)
         t_run = time.perf_counter() - t0
     compiling.join()
+    record.model = None  # its foot points are kept: the model goes with the run
     cycles, volume = float(res.state.cycles), float(res.wear_volume_mm3)
     del res, sim  # the run's last cycle and its contact model: the backward pass needs only the record
     steps = len(record.steps)
