@@ -147,9 +147,9 @@ def explant_scan(grid, rng, *, depth_mm=0.12, noise_mm=0.02, width_mm=5.0, spike
     """A synthetic explant for the retrieval: a point-cloud scan of the design inlay of ``grid`` (an
     :class:`~.measurements.InlayGrid`) with a Gaussian dimple ``depth_mm`` deep (standard deviation
     ``width_mm``) in the left dish, scanner noise ``noise_mm`` along the normal, and ``spikes`` points of
-    the plateau, spread around it, raised by ``spike_mm`` (a scan artefact), in a random pose (3 deg and 2 mm standard
-    deviations); returns the scan and the dimple's depth at the nodes (N,) [mm]. With the same ``rng`` the
-    scans with and without spikes differ only by the spikes."""
+    the plateau, spread around it, raised by ``spike_mm`` (a scan artefact), in a random pose (3 deg and
+    2 mm standard deviations); returns the scan and the dimple's depth at the nodes (N,) [mm]. With the
+    same ``rng`` the scans with and without spikes differ only by the spikes."""
     from .scans import ScanData, default_reference_mask
 
     xy = grid.nodes_xy
