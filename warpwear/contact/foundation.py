@@ -56,7 +56,7 @@ class ElasticFoundation:
         self._params = wp.zeros((self.runs, 4), dtype=wp.float64, device=d)
         self._build_seed_grid(params.search_radius_mm)
         self._K = -1
-        self._foot_at = None  # (run, digest of the poses) of the last fraction_reach foot points, still held
+        self._foot_at = None  # (run, poses) of the last fraction_reach foot points, while they are held
         self._inlays: list = [None] * self.runs
         self._allocate_nodes(inlay.node_count)
         self._reach = wp.zeros((self.runs, 2), dtype=wp.float64, device=d)  # from the origin and the z axis
@@ -340,7 +340,7 @@ class ElasticFoundation:
         self.caches(K)
         buf = self._pack(poses, poses, np.arange(K), run)
         self.launch_foot_points(buf, self._all_rows(K), fraction_reach=fraction_reach)
-        self._foot_at = (run, _digest(poses)) if fraction_reach else None
+        self._foot_at = (run, poses.copy()) if fraction_reach else None
         out = self.field_buffers(K)
         return out["contact_face"][run], out["bary"][run]
 
@@ -359,7 +359,8 @@ class ElasticFoundation:
         from ..warp_runtime import launch_split
 
         poses = np.asarray(poses, dtype=np.float64)
-        if reuse and self._foot_at == (run, _digest(poses)):
+        held = self._foot_at
+        if reuse and held is not None and held[0] == run and np.array_equal(held[1], poses):
             out = self.field_buffers(len(poses))
             face, bary = out["contact_face"][run], out["bary"][run]
         else:
@@ -494,14 +495,6 @@ class ElasticFoundation:
             device=self.device,
         )
         return out.numpy().min(axis=1)
-
-
-def _digest(poses: np.ndarray) -> bytes:
-    """A fingerprint of an array of poses (its shape and bits)."""
-    import hashlib
-
-    a = np.ascontiguousarray(poses, dtype=np.float64)
-    return hashlib.blake2b(repr(a.shape).encode() + a.tobytes(), digest_size=16).digest()
 
 
 def _vec6d():

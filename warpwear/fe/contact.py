@@ -193,10 +193,10 @@ class FiniteElementInlay(ElasticFoundation):
     def _pair_terms(self, poses: np.ndarray, poses_prev: np.ndarray, rows: np.ndarray, K: int):
         import warp as wp
 
-        self._foot_at = None  # the clearances change (ElasticFoundation.field_foot_points)
-
         from ..kernels import contact_newton as kn
         from ..kernels.fe_contact import NO_CONTACT, fe_pair_terms
+
+        self._foot_at = None  # the clearances change (ElasticFoundation.field_foot_points)
 
         if K != self._fe_K:
             self._active = {}  # warm starts of the contact problem, per increment of the cycle

@@ -169,18 +169,21 @@ class _Factorised:
             return None
         return keep, at[keep], posR
 
-    def near(self, A: np.ndarray, d: np.ndarray) -> bool:
-        """Does :meth:`solve` solve with ``A`` and ``d`` (rather than return None)?"""
-        return self.matches(A, d) or self._split(A, d) is not None
+    def solver(self, A: np.ndarray, d: np.ndarray) -> Callable[[np.ndarray], np.ndarray] | None:
+        """``b -> M_A^-1 b`` (``b`` (|A|,) or (|A|, m)), or None where ``A`` and ``d`` differ too much from
+        the factorised ones; the change from them is worked out once, here, for every later call."""
+        if self.matches(A, d):
+            return functools.partial(cho_solve, self.H, check_finite=False)
+        split = self._split(A, d)
+        return None if split is None else functools.partial(self._bordered, A, d, split)
 
     def solve(self, A: np.ndarray, d: np.ndarray, b: np.ndarray) -> np.ndarray | None:
         """``M_A^-1 b`` (``b`` (|A|,) or (|A|, m)), or None where ``A`` and ``d`` differ too much from the
         factorised ones."""
-        if self.matches(A, d):
-            return cho_solve(self.H, b, check_finite=False)
-        split = self._split(A, d)
-        if split is None:
-            return None
+        solve = self.solver(A, d)
+        return None if solve is None else solve(b)
+
+    def _bordered(self, A: np.ndarray, d: np.ndarray, split, b: np.ndarray) -> np.ndarray:
         keep, posC, posR = split
         C, N = A[keep], A[~keep]
         b2 = b.reshape(len(A), -1)
@@ -272,9 +275,9 @@ def solve_contact(
     solve = None
     if len(A) and tangent:
         Dinv = 1.0 / (k[A] * np.maximum(drho[A], 1e-300))
-        if kept is None or not kept.near(A, Dinv):
-            kept = _Factorised(A, Dinv, gather, shifted)
-        solve = functools.partial(kept.solve, A, Dinv)
+        solve = None if kept is None else kept.solver(A, Dinv)
+        if solve is None:
+            solve = _Factorised(A, Dinv, gather, shifted).solver(A, Dinv)
     return ContactSolution(force_N=f, active=active, deflection_mm=u, solve_tangent=solve, iterations=iterations)
 
 
