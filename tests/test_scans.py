@@ -325,3 +325,25 @@ def test_read_operators_are_made_on_first_use_as_height_read_operator_makes_them
         assert np.array_equal(getattr(got, k), getattr(direct, k))
     again = pickle.loads(pickle.dumps(reads))
     assert np.array_equal(again["S2"].values, direct.values)
+
+
+def test_map_noise_of_a_region_a_partial_scan_misses_in_part_is_pooled_over_all_of_it(rng):
+    """Three specimens' maps share a region whose posterior half is twice as noisy as its anterior half;
+    one scan missed the posterior half. The region's uncertainty is pooled over every node two or more
+    scans measured, each with its degrees of freedom, not over the anterior half the three share (which
+    would understate the posterior nodes' noise by half and call their residuals a misfit)."""
+    from warpwear.diagnose.measurements import _map_noise
+
+    n, quiet, loud = 400, 0.010, 0.020
+    sigma = np.r_[np.full(n, quiet), np.full(n, loud)]
+    maps = {k: 0.05 + rng.normal(0.0, 1.0, 2 * n) * sigma for k in ("W1", "W2", "W3")}
+    maps["W1"][n:] = np.nan  # the partial scan
+    labels = np.zeros(2 * n, int)
+    got = _map_noise(maps, 0.02, {}, labels)
+    # the anterior nodes have 2 degrees of freedom each, the posterior ones 1
+    expected = np.sqrt((2 * quiet**2 + loud**2) / 3.0)
+    for k in maps:
+        assert np.allclose(got[k], got["W1"])
+        assert abs(got[k][0] / expected - 1.0) < 0.15, (got[k][0], expected)
+    # the shared half alone (the rule before) would give the quiet half's noise
+    assert got["W1"][0] > 1.25 * quiet

@@ -140,17 +140,27 @@ def step_weights(steps, start_cycles: float, end_cycles: float) -> np.ndarray:
 def _map_noise(maps: dict, scanner_mm: float, noise: dict, labels: np.ndarray) -> dict:
     """The standard uncertainty of each specimen's deviation at every node [mm] (see the module docstring):
     with two or more specimens the spread of their maps pooled over each region of the surface (the
-    processing is noisier on the slopes of the lip than in the dishes), never below 2 um."""
+    processing is noisier on the slopes of the lip than in the dishes), never below 2 um. A node counts
+    where two or more specimens measured it, with its degrees of freedom: a region that one partial scan
+    misses in part is pooled over all of it, not over the part every scan saw (on a partial scan that
+    missed the posterior third of the lateral plateau, the anterior part the three scans shared had half
+    the spread of the posterior corner: 9 against 20 um, ``tests/test_diagnose.py`` at
+    WARPWEAR_TEST_SEED=335859134)."""
     sig = {k: np.full(len(labels), max(float(noise.get(k, 0.0)), scanner_mm * np.sqrt(2.0))) for k in maps}
     if len(maps) >= 2:
         stack = np.array(list(maps.values()))
-        ok = np.all(np.isfinite(stack), axis=0)
-        var = np.var(np.where(ok, stack, 0.0), axis=0, ddof=1)
-        node = np.full(len(labels), float(np.sqrt(np.mean(var[ok]))))
+        seen = np.isfinite(stack)
+        dof = np.maximum(seen.sum(axis=0) - 1, 0)
+        x = np.where(seen, stack, 0.0)
+        mean = x.sum(axis=0) / np.maximum(seen.sum(axis=0), 1)
+        # the sum of squares about each node's mean: its variance times its degrees of freedom
+        ss = np.sum(np.where(seen, (x - mean) ** 2, 0.0), axis=0)
+        ok = dof > 0
+        node = np.full(len(labels), float(np.sqrt(ss[ok].sum() / dof[ok].sum())))
         for r in np.unique(labels[labels >= 0]):
             sel = ok & (labels == r)
             if sel.sum() >= 10:
-                node[labels == r] = np.sqrt(np.mean(var[sel]))
+                node[labels == r] = np.sqrt(ss[sel].sum() / dof[sel].sum())
         sig = {k: np.maximum(node, 0.002) for k in maps}
     return sig
 
