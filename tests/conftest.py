@@ -17,6 +17,13 @@ def pytest_report_header(config):
     return f"WARPWEAR_TEST_SEED={os.environ['WARPWEAR_TEST_SEED']}"
 
 
+def pytest_terminal_summary(terminalreporter, exitstatus, config):
+    """The seed again at the end, where a CI log's tail keeps it (the header scrolls out of a long log)."""
+    failed = terminalreporter.stats.get("failed", []) + terminalreporter.stats.get("error", [])
+    why = f"rerun the {len(failed)} failure(s) with it" if failed else "every test passed with it"
+    terminalreporter.write_line(f"WARPWEAR_TEST_SEED={os.environ['WARPWEAR_TEST_SEED']} ({why})")
+
+
 @pytest.fixture(scope="session")
 def implant():
     from warpwear.implant import Implant
