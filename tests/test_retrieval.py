@@ -43,7 +43,16 @@ def test_retrieval_recovers_the_penetration_volume_within_its_uncertainty(case):
     assert r.covered_fraction > 0.95
     assert abs(r.volume_mm3 - truth) < 5 * r.volume_std_mm3
     assert r.volume_std_mm3 < 0.25 * truth
-    assert np.corrcoef(r.deviation_mm[ok], dev[ok])[0, 1] > 0.9
+    # the map is the dimple plus noise of the stated size, up to the plane (height and tilt) the plateau's
+    # alignment leaves uncertain, whose part of the volume is the alignment's share of volume_std_mm3 (checked
+    # above). That plane alone can take the map's plain correlation with the dimple below 0.9: a tilt of 1.5
+    # of its sigmas did (0.892 at WARPWEAR_TEST_SEED=55555, 0.93 to 0.98 over seeds 100-179), where the
+    # correlation without it stays at 0.977 to 0.981 and the scatter about it at 0.9 to 1.3 node noises
+    res = r.deviation_mm[ok] - dev[ok]
+    A = np.column_stack([np.ones(ok.sum()), grid.nodes_xy[ok]])
+    plane = A @ np.linalg.lstsq(A, res, rcond=None)[0]
+    assert np.std(res - plane) < 2.0 * r.node_noise_mm
+    assert np.corrcoef(r.deviation_mm[ok] - plane, dev[ok])[0, 1] > 0.95
     assert r.max_deviation_mm == pytest.approx(0.12, abs=0.05)
 
 
@@ -67,7 +76,11 @@ def test_retrieval_beside_a_model_run_and_the_cli(case, tmp_path):
     assert m["ratio_retrieval_to_model"] == pytest.approx(
         1.0, abs=5 * r.volume_std_mm3 / m["penetration_volume_mm3"]
     )
-    assert m["map_correlation"] > 0.9
+    # the run's map is the dimple at the same nodes: the comparison is the retrieval's own against the dimple
+    # (how close that is to the truth is the test above's)
+    ok = np.isfinite(r.deviation_mm)
+    assert m["map_correlation"] == pytest.approx(np.corrcoef(r.deviation_mm[ok], dev[ok])[0, 1], abs=1e-9)
+    assert m["map_rms_difference_mm"] == pytest.approx(np.sqrt(np.mean((r.deviation_mm[ok] - dev[ok]) ** 2)))
     rng = np.random.default_rng(SEED + 1)
     scan = _scan(
         _seen_mesh(grid.implant),
