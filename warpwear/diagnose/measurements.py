@@ -150,17 +150,21 @@ def _map_noise(maps: dict, scanner_mm: float, noise: dict, labels: np.ndarray) -
     if len(maps) >= 2:
         stack = np.array(list(maps.values()))
         seen = np.isfinite(stack)
-        dof = np.maximum(seen.sum(axis=0) - 1, 0)
+        count = seen.sum(axis=0)
         x = np.where(seen, stack, 0.0)
-        mean = x.sum(axis=0) / np.maximum(seen.sum(axis=0), 1)
         # the sum of squares about each node's mean: its variance times its degrees of freedom
-        ss = np.sum(np.where(seen, (x - mean) ** 2, 0.0), axis=0)
+        ss = np.sum(np.where(seen, (x - x.sum(axis=0) / np.maximum(count, 1)) ** 2, 0.0), axis=0)
+        dof = np.maximum(count - 1, 0)
         ok = dof > 0
-        node = np.full(len(labels), float(np.sqrt(ss[ok].sum() / dof[ok].sum())))
+
+        def pooled(sel):
+            return np.sqrt(ss[sel].sum() / dof[sel].sum())
+
+        node = np.full(len(labels), float(pooled(ok)))
         for r in np.unique(labels[labels >= 0]):
             sel = ok & (labels == r)
             if sel.sum() >= 10:
-                node[labels == r] = np.sqrt(ss[sel].sum() / dof[sel].sum())
+                node[labels == r] = pooled(sel)
         sig = {k: np.maximum(node, 0.002) for k in maps}
     return sig
 
