@@ -337,6 +337,58 @@ def test_equilibrium_of_the_fe_cycle(tmp_path):
     assert np.allclose(fz, np.asarray(bc.axial_force_N), rtol=0.05)
 
 
+def test_the_fe_kernels_split_over_threads_give_the_same_bits(monkeypatch):
+    """The FE pair-term and tangent kernels split by increment over 2 or 3 threads on the CPU
+    (``warp_runtime.launch_split``): the resultants, tangents, pressures and a solved cycle are those of
+    one thread to the bit, and the launches were split (the pool took parts)."""
+    import dataclasses
+    from concurrent.futures import ThreadPoolExecutor
+
+    import warpwear.warp_runtime as rt
+    from warpwear import Config
+    from warpwear.build import boundary_conditions, contact_model
+    from warpwear.build import implant as build_implant
+    from warpwear.contact.cycle import solve_contact_cycle
+
+    parts = []
+
+    class Counting(ThreadPoolExecutor):
+        def submit(self, fn, *args, **kw):
+            parts.append(args)
+            return super().submit(fn, *args, **kw)
+
+    pools = {}
+    monkeypatch.setattr(rt, "_pool", lambda n: pools.setdefault(n, Counting(n)))
+    cfg = Config.default()
+    cfg = cfg.replace(
+        implant=dataclasses.replace(cfg.implant, inlay_resolution_mm=2.2, femur_resolution_mm=1.2),
+        loading=dataclasses.replace(cfg.loading, increments=40),
+        contact=cfg.contact.replace(model="fe", fe=FEParams(layers=2)),
+    )
+    bc = boundary_conditions(cfg.loading)
+    model = contact_model(build_implant(cfg.implant), cfg.contact)
+    sol = solve_contact_cycle(model, bc, cfg.solver).solution
+    seen = {}
+    try:
+        for n in (1, 2, 3, 2):
+            rt.set_cpu_threads(n)
+            model.set_inlay(model.inlay)  # the warm starts forgotten: every pass starts alike
+            ev = model.evaluate(sol.poses, sol.poses_prev)
+            f = model.fields(sol.poses, sol.poses_prev)
+            cycle = solve_contact_cycle(model, bc, cfg.solver, initial=sol.poses)
+            seen.setdefault(n, []).append((ev.Q, ev.D, ev.L, np.asarray(f.pressure_MPa), cycle.solution.poses))
+    finally:
+        rt.set_cpu_threads(None)
+        for p in pools.values():
+            p.shutdown()
+    assert len(parts) > 10  # split launches, not whole ones
+    one = seen[1][0]
+    for n, runs in seen.items():
+        for run in runs:
+            for a, b in zip(one, run, strict=True):
+                assert np.array_equal(a, b), n
+
+
 def test_contact_model_key_is_validated():
     """An unknown [contact] model is refused with the two names to use."""
     from warpwear import Config

@@ -35,7 +35,7 @@ import numpy as np
 
 from ..contact.model import ContactEvaluation, ContactFields, ContactParams, ElasticFoundation
 from ..geometry.surface import FemurSurface, InlaySurface
-from ..warp_runtime import usable_cores
+from ..warp_runtime import launch_split, usable_cores
 from .blocks import FlexibilityBlocks
 from .elastic import ElasticInlay
 from .lcp import solve_banded
@@ -215,12 +215,11 @@ class FiniteElementInlay(ElasticFoundation):
         fb = self._fe_buffers(B)
         fb["g"].fill_(NO_CONTACT)
         fb["bvh"].zero_()
-        f = buf["frames"]
         a = self._node_arrays
-        wp.launch(
-            fe_pair_terms,
-            dim=(B, self.inlay.node_count),
-            inputs=[
+
+        def arguments(r0, r1):  # the rows r0:r1: each row writes only its own entries (launch_split)
+            f = [x[r0:r1] for x in buf["frames"]]
+            inputs = [
                 self._mesh.id,
                 self._fverts,
                 self._fnormals,
@@ -237,24 +236,18 @@ class FiniteElementInlay(ElasticFoundation):
                 self._grid_cell,
                 self._grid_face,
                 self._grid_dist,
-                buf["batch"],
+                buf["batch"][r0:r1],
                 self._odometer,
                 self._params,
                 float(self.params.search_radius_mm),
-            ],
-            outputs=[
-                self._cache,
-                self._clearance,
-                self._odometer_at,
-                fb["g"],
-                fb["phi_q"],
-                fb["b"],
-                fb["normal"],
-                fb["slip"],
-                fb["bvh"],
-            ],
-            device=d,
-        )
+            ]
+            outputs = [self._cache, self._clearance, self._odometer_at]
+            outputs += [fb[name][r0:r1] for name in ("g", "phi_q", "b", "normal", "slip", "bvh")]
+            return inputs, outputs
+
+        # rows of distinct increments write distinct entries of the caches: their launch may be split
+        distinct = len(np.unique(rows)) == len(rows)
+        launch_split(fe_pair_terms, (B, self.inlay.node_count), arguments, d, split=distinct)
         return buf, fb
 
     def _solve_row(self, g: np.ndarray, k: int, tangent: bool = True):
@@ -389,25 +382,24 @@ class FiniteElementInlay(ElasticFoundation):
         fb["force"].assign(force)
         fb["tangent"].zero_()
         a = self._node_arrays
-        wp.launch(
-            fe_pair_tangent,
-            dim=(B, self.inlay.node_count),
-            inputs=[
+
+        def arguments(r0, r1):  # the rows r0:r1, each summed over its nodes in one thread's order
+            inputs = [
                 self._fverts,
                 self._fnormals,
                 self._ffaces,
                 self._fadj,
                 a["points"],
                 a["normals"],
-                *buf["frames"],
-                buf["batch"],
+                *[x[r0:r1] for x in buf["frames"]],
+                buf["batch"][r0:r1],
                 self._cache,
-                fb["force"],
+                fb["force"][r0:r1],
                 self._params,
-            ],
-            outputs=[fb["tangent"]],
-            device=self.device,
-        )
+            ]
+            return inputs, [fb["tangent"][r0:r1]]
+
+        launch_split(fe_pair_tangent, (B, self.inlay.node_count), arguments, self.device)
         t = fb["tangent"].numpy()
         return t[:, :36].reshape(B, 6, 6).copy(), t[:, 36:].reshape(B, 6, 6).copy()
 
