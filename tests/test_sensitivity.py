@@ -153,10 +153,12 @@ def test_study_gradient_check_smoke():
 def test_adjoint_of_the_wear_run_matches_the_replay_without_solving(smoke_problem):
     """The explicit adjoint through the Warp wear run's recorded steps (what `warpwear sensitivity` uses)
     gives the gradient of the differentiable replay within 1e-3 on the leaves that carry the wear (the two
-    linearise at solutions that agree to the solver's tolerance), solving no equilibrium; the replay's
+    linearise at solutions that agree to the solver's tolerance), solving no equilibrium, and takes the
+    run's own foot points and cross-shear orientations (the same gradient as computing them); the replay's
     checkpointed backward pass solves each step once (its rematerialised steps reuse the solutions)."""
     from warpwear.build import wear_simulation
     from warpwear.diff import WearRecord, replay_wear, wear_gradient
+    from warpwear.wear import compute
 
     prob = smoke_problem
     solves = []
@@ -178,8 +180,25 @@ def test_adjoint_of_the_wear_run_matches_the_replay_without_solving(smoke_proble
         record.feet.clear()  # the adjoint computes the foot points itself: the same gradient
         prob.equilibrium.reset()
         own = wear_gradient(prob, theta, record)
+        # and the principal orientation of the cross-shear too: the run's is that of the same fields
+        launches = []
+        launch = compute.launch_per_node
+        compute.launch_per_node = lambda kernel, *a: launches.append(kernel.key) or launch(kernel, *a)
+        try:
+            kept = wear_gradient(prob, theta, record)
+            assert not launches  # the recorded orientations, no cross-shear kernel
+            assert len(record.principal) == len(record.steps)
+            record.principal.clear()
+            prob.equilibrium.reset()
+            recomputed = wear_gradient(prob, theta, record)
+            assert len(launches) == len(record.steps) + 1  # step 0 twice: its two cotangents
+        finally:
+            compute.launch_per_node = launch
     finally:
         prob.equilibrium._robust_solve = solve
+    for a, b in zip(jax.tree_util.tree_leaves(kept), jax.tree_util.tree_leaves(recomputed), strict=True):
+        a, b = np.asarray(a), np.asarray(b)
+        assert np.max(np.abs(a - b), initial=0.0) <= 1e-12 * np.max(np.abs(b), initial=0.0)
     for a, b in zip(jax.tree_util.tree_leaves(adj), jax.tree_util.tree_leaves(own), strict=True):
         a, b = np.asarray(a), np.asarray(b)
         assert np.max(np.abs(a - b), initial=0.0) <= 1e-9 * np.max(np.abs(b), initial=0.0)

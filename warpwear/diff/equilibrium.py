@@ -95,6 +95,7 @@ class Equilibrium:
         self._replay: dict[int, tuple] = {}  # tag -> (the inputs, or None: assumed; poses)
         self._foot_cache: tuple | None = None  # (digest of the inputs, foot faces and coordinates)
         self._assumed_foot: tuple | None = None  # the foot points of the next request (assume)
+        self._assumed_principal: np.ndarray | None = None  # the cross-shear orientation (assume)
         self._tangent_cache: tuple | None = None  # (digest of the inputs, tangent blocks at the solution)
         self._lock = threading.RLock()
         self._function = self._make()
@@ -119,22 +120,31 @@ class Equilibrium:
         does not depend on what was solved before."""
         self._warm = None
         self._replay.clear()
-        self._foot_cache = self._tangent_cache = self._assumed_foot = None
+        self._foot_cache = self._tangent_cache = self._assumed_foot = self._assumed_principal = None
         self.model.reset()
 
     def forget_replay(self) -> None:
         """Forget the solutions kept by wear step (a new replay starts)."""
         self._replay.clear()
-        self._assumed_foot = None
+        self._assumed_foot = self._assumed_principal = None
 
-    def assume(self, tag: int, poses, foot_points=None) -> None:
+    def assume(self, tag: int, poses, foot_points=None, principal=None) -> None:
         """Take ``poses`` (K, 6) [mm, rad] as the solution of the next solve tagged ``tag``, without solving:
         the solution of the same cycle found by the Warp wear run (the adjoint through its steps). Its
         tangent is evaluated at these poses in the backward pass (one evaluation, no solve).
         ``foot_points``: the field kernel's foot points (face, bary) at these poses on the surface of that
-        solve, as the run computed them: the next foot-point request takes them instead of computing them."""
+        solve, as the run computed them: the next foot-point request takes them instead of computing them.
+        ``principal`` (N, 3): the principal molecular orientation of every node that the run's cross-shear
+        kernel found for this cycle (:attr:`~warpwear.wear.compute.CycleWear.principal_direction`): the
+        cross-shear's sign pattern is taken along it (:meth:`assumed_principal`) until the next ``assume``,
+        instead of launching that kernel again on the same fields."""
         self._replay[int(tag)] = (None, np.array(poses, dtype=float))
         self._assumed_foot = foot_points
+        self._assumed_principal = None if principal is None else np.asarray(principal, dtype=float)
+
+    def assumed_principal(self) -> np.ndarray | None:
+        """The principal orientation (N, 3) of the cycle assumed last (:meth:`assume`), or ``None``."""
+        return self._assumed_principal
 
     # -- the Warp side, through callbacks --------------------------------------------------------------
 

@@ -202,7 +202,10 @@ class CycleProblem:
         poses, p, frac, slip = self.equilibrium(inputs)
         normals = geometry[1]
         wv = twins.work_vectors(p, slip, normals)
-        signs = twins.principal_signs(p, slip, normals, self.device) if branch is None else branch
+        if branch is None:
+            signs = twins.principal_signs(p, slip, normals, self.device, self.equilibrium.assumed_principal)
+        else:
+            signs = branch
         cs = twins.cross_shear(wv, signs)
         wk = kernels(self.K, self.N, self.block, self.wear.spec)["wear"]
         (dens,) = wk(p, jnp.roll(p, 1, axis=0), frac, jnp.roll(frac, 1, axis=0), slip, cs, self.wear_array(theta))

@@ -61,9 +61,11 @@ def work_vectors(p, slip, normals):
     return jnp.stack([w * _along(slip, t1), w * _along(slip, t2)], -1)
 
 
-def principal_signs(p, slip, normals, device: str):
+def principal_signs(p, slip, normals, device: str, assumed=None):
     """The sign (+1 / -1, (K, N)) of each increment's work along the principal molecular orientation that
-    the Warp cross-shear kernel finds (its global maximum), held constant (no gradient)."""
+    the Warp cross-shear kernel finds (its global maximum), held constant (no gradient). ``assumed()``,
+    called when the program runs: that orientation (N, 3) where the Warp wear run already found it for
+    these fields (the adjoint through its steps), or ``None`` (the kernel is launched)."""
     jax = _jax()
     jnp = jax.numpy
     sg = jax.lax.stop_gradient
@@ -71,6 +73,10 @@ def principal_signs(p, slip, normals, device: str):
 
     def host(p, slip, normals):
         import warp as wp
+
+        known = None if assumed is None else assumed()
+        if known is not None and known.shape == (N, 3):
+            return known
 
         from ..kernels.wear import cross_shear as kernel
         from ..wear.compute import launch_per_node

@@ -123,6 +123,10 @@ class WearRecord:
     the adjoint evaluates it at the poses (:meth:`Equilibrium.assume`)."""
     feet: list = field(default_factory=list)
     """Per step (with ``model``): the field kernel's foot points, packed (:class:`FootPoints`)."""
+    principal: list = field(default_factory=list)
+    """Per step: the principal molecular orientation (N, 3) the run's cross-shear kernel found for its
+    cycle (:attr:`~warpwear.wear.compute.CycleWear.principal_direction`), which the adjoint takes instead
+    of launching that kernel again on the same fields."""
     _wear: np.ndarray | None = None
     _creep: np.ndarray | None = None
 
@@ -136,11 +140,17 @@ class WearRecord:
         self.steps.append((rec.cycles_start, rec.cycles, wear0, creep0, poses))
         if self.model is not None and hasattr(self.model, "field_foot_points"):
             self.feet.append(FootPoints.pack(*self.model.field_foot_points(poses, reuse=True)))
+        direction = getattr(cw, "principal_direction", None)
+        self.principal.append(None if direction is None else np.array(direction, dtype=float))
         self._wear, self._creep = state.wear_mm.copy(), state.creep_mm.copy()
 
     def foot_points(self, s: int):
         """The field kernel's foot points (face (K, N), bary (K, N, 3)) of step ``s``, or ``None``."""
         return self.feet[s].unpack() if s < len(self.feet) else None
+
+    def principal_direction(self, s: int) -> np.ndarray | None:
+        """The principal molecular orientation (N, 3) of step ``s``'s cycle, or ``None``."""
+        return self.principal[s] if s < len(self.principal) else None
 
 
 @dataclass(frozen=True)
@@ -225,7 +235,7 @@ def wear_gradient(
     S = len(record.steps)
     for s in reversed(range(S)):
         start, n_inc, wear0, creep0, poses = record.steps[s]
-        eq.assume(s, poses, foot_points=record.foot_points(s))
+        eq.assume(s, poses, foot_points=record.foot_points(s), principal=record.principal_direction(s))
         args = (theta, wear0, creep0, start, n_inc, s)
         w1, volume, d_theta, g_wear, g_creep = adjoint(*args, g_wear, g_creep, 0.0)
         g_theta = jax.tree_util.tree_map(jnp.add, g_theta, d_theta)
