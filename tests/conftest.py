@@ -67,3 +67,42 @@ def iso3_result(model):
 def rng():
     """A generator seeded by this run's WARPWEAR_TEST_SEED (printed in the header)."""
     return np.random.default_rng(int(os.environ["WARPWEAR_TEST_SEED"]))
+
+
+@pytest.fixture
+def same_bits_on_threads(monkeypatch):
+    """``check(one_pass)``: runs ``one_pass()`` (a tuple of arrays) with split CPU launches on 1, 2, 3 and
+    again 2 threads (``warp_runtime.set_cpu_threads``), asserts that launches were split (the pool took
+    parts) and that every pass gave the arrays of one thread to the bit."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    import warpwear.warp_runtime as rt
+
+    parts = []
+
+    class Counting(ThreadPoolExecutor):
+        def submit(self, fn, *args, **kw):
+            parts.append(args)
+            return super().submit(fn, *args, **kw)
+
+    pools = {}
+    monkeypatch.setattr(rt, "_pool", lambda n: pools.setdefault(n, Counting(n)))
+
+    def check(one_pass) -> None:
+        seen = {}
+        try:
+            for n in (1, 2, 3, 2):
+                rt.set_cpu_threads(n)
+                seen.setdefault(n, []).append(one_pass())
+        finally:
+            rt.set_cpu_threads(None)
+            for p in pools.values():
+                p.shutdown()
+        assert len(parts) > 10  # split launches, not whole ones
+        one = seen[1][0]
+        for n, runs in seen.items():
+            for run in runs:
+                for a, b in zip(one, run, strict=True):
+                    assert np.array_equal(a, b), n
+
+    return check

@@ -188,47 +188,23 @@ def test_smooth_surface_reproduces_the_sphere_between_its_vertices():
         assert np.abs(phi).max() < 3e-3 and gap_flat.max() > 5 * np.abs(phi).max()
 
 
-def test_a_cpu_launch_split_over_threads_gives_the_same_bits(model, iso1_result, monkeypatch):
+def test_a_cpu_launch_split_over_threads_gives_the_same_bits(model, iso1_result, same_bits_on_threads):
     """The contact, foot-point and field kernels split over 2 or 3 threads on the CPU
     (``warp_runtime.launch_split``): the forces, tangents, fields and a whole solved cycle are those of
     one thread to the bit, and the launches were split (the pool took parts)."""
-    from concurrent.futures import ThreadPoolExecutor
-
-    import warpwear.warp_runtime as rt
     from warpwear.contact.cycle import solve_contact_cycle
     from warpwear.waveforms import iso14243_1
 
-    parts = []
-
-    class Counting(ThreadPoolExecutor):
-        def submit(self, fn, *args, **kw):
-            parts.append(args)
-            return super().submit(fn, *args, **kw)
-
-    pools = {}
-    monkeypatch.setattr(rt, "_pool", lambda n: pools.setdefault(n, Counting(n)))
     sol, bc = iso1_result.solution, iso14243_1().resample(200)
-    seen = {}
-    try:
-        for n in (1, 2, 3, 2):
-            rt.set_cpu_threads(n)
-            model.reset()
-            ev = model.evaluate(sol.poses, sol.poses_prev)
-            f = model.fields(sol.poses, sol.poses_prev)
-            cycle = solve_contact_cycle(model, bc, initial=sol.poses)
-            seen.setdefault(n, []).append(
-                (ev.Q, ev.D, ev.L, ev.contact_nodes, f.pressure_MPa, f.slip_mm, f.face, cycle.solution.poses)
-            )
-    finally:
-        rt.set_cpu_threads(None)
-        for p in pools.values():
-            p.shutdown()
-    assert len(parts) > 10  # split launches, not whole ones
-    one = seen[1][0]
-    for n, runs in seen.items():
-        for run in runs:
-            for a, b in zip(one, run, strict=True):
-                assert np.array_equal(a, b), n
+
+    def one_pass():
+        model.reset()
+        ev = model.evaluate(sol.poses, sol.poses_prev)
+        f = model.fields(sol.poses, sol.poses_prev)
+        cycle = solve_contact_cycle(model, bc, initial=sol.poses)
+        return (ev.Q, ev.D, ev.L, ev.contact_nodes, f.pressure_MPa, f.slip_mm, f.face, cycle.solution.poses)
+
+    same_bits_on_threads(one_pass)
 
 
 def test_threads_fitting_at_once_share_the_cores_of_a_split_launch():

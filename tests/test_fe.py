@@ -310,22 +310,28 @@ def test_contact_tangent_matches_finite_differences():
         assert np.abs(J - fd).max() <= 2e-3 * scale, which
 
 
-def test_equilibrium_of_the_fe_cycle(tmp_path):
-    """A short ISO 14243-1 cycle on the coarse built-in implant with the FE inlay meets the solver's
-    tolerances at every increment, and its contact resultant balances the axial load."""
+def _coarse_fe_config(inlay_mm: float, femur_mm: float, increments: int, layers: int):
+    """The default configuration on a coarse built-in implant with the FE inlay (ISO 14243-1)."""
     import dataclasses
 
     from warpwear import Config
+
+    cfg = Config.default()
+    return cfg.replace(
+        implant=dataclasses.replace(cfg.implant, inlay_resolution_mm=inlay_mm, femur_resolution_mm=femur_mm),
+        loading=dataclasses.replace(cfg.loading, increments=increments),
+        contact=cfg.contact.replace(model="fe", fe=FEParams(layers=layers)),
+    )
+
+
+def test_equilibrium_of_the_fe_cycle(tmp_path):
+    """A short ISO 14243-1 cycle on the coarse built-in implant with the FE inlay meets the solver's
+    tolerances at every increment, and its contact resultant balances the axial load."""
     from warpwear.build import boundary_conditions, contact_model
     from warpwear.build import implant as build_implant
     from warpwear.contact.cycle import solve_contact_cycle
 
-    cfg = Config.default()
-    cfg = cfg.replace(
-        implant=dataclasses.replace(cfg.implant, inlay_resolution_mm=1.8, femur_resolution_mm=1.0),
-        loading=dataclasses.replace(cfg.loading, increments=50),
-        contact=cfg.contact.replace(model="fe", fe=FEParams(layers=3)),
-    )
+    cfg = _coarse_fe_config(1.8, 1.0, 50, layers=3)
     implant = build_implant(cfg.implant)
     bc = boundary_conditions(cfg.loading)
     model = contact_model(implant, cfg.contact)
@@ -337,56 +343,27 @@ def test_equilibrium_of_the_fe_cycle(tmp_path):
     assert np.allclose(fz, np.asarray(bc.axial_force_N), rtol=0.05)
 
 
-def test_the_fe_kernels_split_over_threads_give_the_same_bits(monkeypatch):
+def test_the_fe_kernels_split_over_threads_give_the_same_bits(same_bits_on_threads):
     """The FE pair-term and tangent kernels split by increment over 2 or 3 threads on the CPU
     (``warp_runtime.launch_split``): the resultants, tangents, pressures and a solved cycle are those of
     one thread to the bit, and the launches were split (the pool took parts)."""
-    import dataclasses
-    from concurrent.futures import ThreadPoolExecutor
-
-    import warpwear.warp_runtime as rt
-    from warpwear import Config
     from warpwear.build import boundary_conditions, contact_model
     from warpwear.build import implant as build_implant
     from warpwear.contact.cycle import solve_contact_cycle
 
-    parts = []
-
-    class Counting(ThreadPoolExecutor):
-        def submit(self, fn, *args, **kw):
-            parts.append(args)
-            return super().submit(fn, *args, **kw)
-
-    pools = {}
-    monkeypatch.setattr(rt, "_pool", lambda n: pools.setdefault(n, Counting(n)))
-    cfg = Config.default()
-    cfg = cfg.replace(
-        implant=dataclasses.replace(cfg.implant, inlay_resolution_mm=2.2, femur_resolution_mm=1.2),
-        loading=dataclasses.replace(cfg.loading, increments=40),
-        contact=cfg.contact.replace(model="fe", fe=FEParams(layers=2)),
-    )
+    cfg = _coarse_fe_config(2.2, 1.2, 40, layers=2)
     bc = boundary_conditions(cfg.loading)
     model = contact_model(build_implant(cfg.implant), cfg.contact)
     sol = solve_contact_cycle(model, bc, cfg.solver).solution
-    seen = {}
-    try:
-        for n in (1, 2, 3, 2):
-            rt.set_cpu_threads(n)
-            model.set_inlay(model.inlay)  # the warm starts forgotten: every pass starts alike
-            ev = model.evaluate(sol.poses, sol.poses_prev)
-            f = model.fields(sol.poses, sol.poses_prev)
-            cycle = solve_contact_cycle(model, bc, cfg.solver, initial=sol.poses)
-            seen.setdefault(n, []).append((ev.Q, ev.D, ev.L, np.asarray(f.pressure_MPa), cycle.solution.poses))
-    finally:
-        rt.set_cpu_threads(None)
-        for p in pools.values():
-            p.shutdown()
-    assert len(parts) > 10  # split launches, not whole ones
-    one = seen[1][0]
-    for n, runs in seen.items():
-        for run in runs:
-            for a, b in zip(one, run, strict=True):
-                assert np.array_equal(a, b), n
+
+    def one_pass():
+        model.set_inlay(model.inlay)  # the warm starts forgotten: every pass starts alike
+        ev = model.evaluate(sol.poses, sol.poses_prev)
+        f = model.fields(sol.poses, sol.poses_prev)
+        cycle = solve_contact_cycle(model, bc, cfg.solver, initial=sol.poses)
+        return ev.Q, ev.D, ev.L, np.asarray(f.pressure_MPa), cycle.solution.poses
+
+    same_bits_on_threads(one_pass)
 
 
 def test_contact_model_key_is_validated():
