@@ -140,8 +140,7 @@ class WearRecord:
         self.steps.append((rec.cycles_start, rec.cycles, wear0, creep0, poses))
         if self.model is not None and hasattr(self.model, "field_foot_points"):
             self.feet.append(FootPoints.pack(*self.model.field_foot_points(poses, reuse=True)))
-        direction = getattr(cw, "principal_direction", None)
-        self.principal.append(None if direction is None else np.array(direction, dtype=float))
+        self.principal.append(np.array(cw.principal_direction, dtype=float))
         self._wear, self._creep = state.wear_mm.copy(), state.creep_mm.copy()
 
     def foot_points(self, s: int):

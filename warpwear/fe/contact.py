@@ -374,7 +374,6 @@ class FiniteElementInlay(ElasticFoundation):
         return out
 
     def _geometric_tangent(self, buf: dict, fb: dict, force: np.ndarray):
-
         from ..kernels.fe_contact import fe_pair_tangent
 
         B = len(force)
