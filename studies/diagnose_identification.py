@@ -8,7 +8,7 @@ and diagnosed blind with the whole registry.
 
     python studies/diagnose_identification.py [--cases N] [--null N] [--outside N] [--seed S]
                                               [--out DIR] [--smoke] [--effects ...] [--device cpu]
-                                              [--jobs J] [--scan-read] [--shard I/N] [--reverse]
+                                              [--jobs J] [--node-read] [--shard I/N] [--reverse]
 
 Resumable: every case is written to ``DIR/<effect>-<case>.json`` as soon as it is diagnosed (whole or not
 at all) and skipped when the study is run again; the table is made from every file in ``DIR``. Prints per
@@ -104,7 +104,7 @@ class _Worker:
     state: dict = {}
 
     @classmethod
-    def start(cls, device, workers: int, scan_read: bool = False) -> None:
+    def start(cls, device, workers: int, scan_read: bool = True) -> None:
         from warpwear.diagnose.cache import ModelCache
         from warpwear.diagnose.model import DiagnoseOptions
         from warpwear.diagnose.trials import study_generator, trial_config
@@ -216,7 +216,10 @@ def main(argv=None) -> dict:
     ap.add_argument("--device", default=None, help="cpu or cuda:0")
     ap.add_argument("--jobs", type=int, default=1, help="cases diagnosed at once, each in a process of its own")
     ap.add_argument(
-        "--scan-read", action="store_true", help="compare the maps as the scan chain reads them (DiagnoseOptions)"
+        "--node-read",
+        dest="scan_read",
+        action="store_false",
+        help="compare the maps node by node instead of as the scan chain reads them (DiagnoseOptions.scan_read)",
     )
     ap.add_argument("--shard", default=None, help="I/N: every N-th case from the I-th (machines sharing a study)")
     ap.add_argument(

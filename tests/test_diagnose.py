@@ -246,8 +246,8 @@ def test_same_verdict_and_values_in_one_process_and_in_another(cache, generator,
     for name in ("report.md", "kinematics.png", "gravimetry.png", "ranking.png", "maps.png"):
         assert (out / name).exists(), name
     report = (out / "report.md").read_text()
-    assert "held out" in report and "compared node by node with the scanned maps" in report
-    assert other["options"]["scan_read"] is False and other["options"]["significance"] == 1e-3
+    assert "held out" in report and "compared as the scan chain reads it" in report
+    assert other["options"]["scan_read"] is True and other["options"]["significance"] == 1e-3
 
 
 def test_diagnose_cli_refuses_an_unknown_cause():

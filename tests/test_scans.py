@@ -241,9 +241,9 @@ def test_read_operator_is_the_scan_chain_on_a_curved_scar():
     np.testing.assert_array_equal(height_read_operator(mesh, nodes).apply(depth), depth)
 
 
-def test_the_fits_compare_the_model_as_the_chain_reads_it_only_when_asked():
-    """``DiagnoseOptions.scan_read`` makes the map residuals see ``H d`` (the chain's read of the model's
-    map) for a scanned specimen, and the model's own map otherwise (off, the default, or a specimen without
+def test_the_fits_compare_the_model_as_the_chain_reads_it_unless_told_not_to():
+    """``DiagnoseOptions.scan_read`` (the default) makes the map residuals see ``H d`` (the chain's read of
+    the model's map) for a scanned specimen, and the model's own map otherwise (off, or a specimen without
     scans)."""
     from types import SimpleNamespace
 
@@ -255,7 +255,7 @@ def test_the_fits_compare_the_model_as_the_chain_reads_it_only_when_asked():
     half = ReadOperator(np.arange(n), np.arange(n), np.full(n, 0.5), n)
     pred = SimpleNamespace(deviation_mm=np.linspace(0.0, 0.2, n))
     meas = SimpleNamespace(map_reads={"A": half})
-    on, off = DiagnoseOptions(scan_read=True), DiagnoseOptions()
+    on, off = DiagnoseOptions(), DiagnoseOptions(scan_read=False)
     np.testing.assert_allclose(model_map(pred, meas, on, "A"), 0.5 * pred.deviation_mm)
     np.testing.assert_array_equal(model_map(pred, meas, off, "A"), pred.deviation_mm)
     np.testing.assert_array_equal(model_map(pred, meas, on, "bundle"), pred.deviation_mm)

@@ -225,7 +225,7 @@ def diagnose(
     device: str | None = typer.Option(None, "--device", help="cpu or cuda:0 (default: the bundle config's)."),
     cause: list[str] | None = typer.Option(None, "--cause", help="Fit only these causes (repeatable)."),
     scan_read: bool = typer.Option(
-        False,
+        True,
         "--scan-read/--node-read",
         help="Compare the deviation maps as the scan chain reads them (its plane fits), or node by node.",
     ),

@@ -179,8 +179,8 @@ def _map_read_sentence(d) -> str:
             "after-scan's points, applied to the model's map."
         )
     return (
-        "The model's deviation map is compared node by node with the scanned maps (``--scan-read`` compares it "
-        "as the scan chain reads them)."
+        "The model's deviation map is compared node by node with the scanned maps (``--node-read``; by "
+        "default it is compared as the scan chain reads them)."
     )
 
 
