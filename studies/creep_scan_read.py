@@ -6,7 +6,9 @@ per seed), diagnosed with the model's map read as the scan chain reads it and no
 
 Prints per seed and read: the fitted scale, its stated uncertainty, the error of the departure from a
 scale of 1 (the tests' bound: 20 %) and the named causes; then the median error of each read. On the
-2-core CPU (2026-12-18, seeds 100-103 at 4.606): node by node -19 to -23 %, read as scanned -4 to -6 %.
+2-core CPU (2026-12-18): at 4.606 (seeds 100-103) node by node -19 to -23 %, read as scanned -4 to -6 %;
+at 3.0 (seeds 300, 301) -25 and -22 % against -1 and +4 %; at 5.0 (seeds 200, 201) -12 and -16 % against
++2 and -1 %.
 Units: the creep scale is dimensionless.
 """
 

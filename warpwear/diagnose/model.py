@@ -54,8 +54,8 @@ class DiagnoseOptions:
     (3-7 %) for physics: in the identification study it was fitted 9-29 % of its departure from 1 low (11
     of 20 within 20 %), read as scanned within 20 % in 20 of 20 (README); on the tests' sparser scans
     (15,000 points) a creep scale of 4.61 was fitted 19-23 % of its departure low node by node in four
-    bundles (``WARPWEAR_TEST_SEED=7814`` failed ``tests/test_diagnose.py`` so), 4-6 % read as scanned
-    (2026-12-18). Off by default until then, for a malposition's ML offset fitted 0.52 mm against 0.76 mm
+    bundles (``WARPWEAR_TEST_SEED=7814`` failed ``tests/test_diagnose.py`` so), 4-6 % read as scanned; one
+    of 3.0, 22-25 % against -1 to +4 % (``studies/creep_scan_read.py``, 2026-12-18). Off by default until then, for a malposition's ML offset fitted 0.52 mm against 0.76 mm
     read as scanned at ``WARPWEAR_TEST_SEED=91731`` (the repeatability test); on the code of 2026-12-18
     that bundle gives 0.743 mm read as scanned, 0.726 mm node by node. A map given as ``deviation.csv`` is
     compared node by node either way."""
