@@ -480,19 +480,11 @@ class ElasticFoundation:
         # a subset of about 1500 nodes is enough to place the femur to within a few hundredths of a mm
         stride = max(1, inlay.node_count // 1500)
         nodes = wp.array(inlay.points[::stride], dtype=wp.vec3d, device=self.device)
-        out = wp.zeros((K, nodes.shape[0]), dtype=wp.float64, device=self.device)
+        d = self.device
+        out = wp.zeros((K, nodes.shape[0]), dtype=wp.float64, device=d)
+        frames = [wp.array(R, dtype=wp.mat33d, device=d), wp.array(poses[:, :3], dtype=wp.vec3d, device=d)]
         wp.launch(
-            femur_clearance,
-            dim=(K, nodes.shape[0]),
-            inputs=[
-                self._mesh.id,
-                nodes,
-                wp.array(R, dtype=wp.mat33d, device=self.device),
-                wp.array(poses[:, :3], dtype=wp.vec3d, device=self.device),
-                50.0,
-            ],
-            outputs=[out],
-            device=self.device,
+            femur_clearance, dim=out.shape, inputs=[self._mesh.id, nodes, *frames, 50.0], outputs=[out], device=d
         )
         return out.numpy().min(axis=1)
 

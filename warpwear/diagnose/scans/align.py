@@ -88,6 +88,14 @@ class Alignment:
         return scan.transformed(self.rotation, self.translation_mm)
 
 
+def _reference_residuals(points, ref_p, ref_n, tree, reject_sigmas) -> np.ndarray:
+    """Point-to-plane residuals [mm] of the reference points as stage 2 placed them, at their nearest fixed
+    points (the pairs within ``reject_sigmas`` robust standard deviations only, where it is given)."""
+    _, idx = tree.query(points, workers=query_workers())
+    res = np.einsum("ij,ij->i", points - ref_p[idx], ref_n[idx])
+    return res if reject_sigmas is None else res[robust_inliers(res, reject_sigmas)]
+
+
 def align_scans(
     before: ScanData,
     after: ScanData,
@@ -126,9 +134,8 @@ def align_scans(
     if init is None:
         c_m, ax_m, val_m = _moments(after.points, after.faces)
         c_f, ax_f, val_f = _moments(before.points, before.faces)
-        candidates = [(np.eye(3), np.zeros(3))] + [
-            (R, c_f - R @ c_m) for R in _axis_candidates(ax_m, ax_f, val_m, val_f)
-        ]
+        axes = _axis_candidates(ax_m, ax_f, val_m, val_f)
+        candidates = [(np.eye(3), np.zeros(3))] + [(R, c_f - R @ c_m) for R in axes]
         init, _ = _best_candidate(mov, fix_p, fix_n, tree, candidates, trim)
     R1, t1, info1 = icp(
         mov, fix_p, fix_n, init=init, max_iterations=max_iterations, tol=tol, trim=trim, fixed_tree=tree
@@ -138,8 +145,7 @@ def align_scans(
     ref_moving = np.asarray(reference_mask_fn(placed.points, placed.normals), dtype=bool)
     if ref_fixed.sum() < min_reference_points or ref_moving.sum() < min_reference_points:
         raise ScanAlignmentError(
-            f"the reference region holds {int(ref_fixed.sum())} before-scan and {int(ref_moving.sum())} "
-            "after-scan "
+            f"the reference region holds {int(ref_fixed.sum())} before-scan and {int(ref_moving.sum())} after-scan "
             f"points, fewer than {min_reference_points}: is the before-scan registered to the model "
             "(register_to_model), and does the region fit this implant?"
         )
@@ -158,11 +164,9 @@ def align_scans(
         fixed_tree=ref_tree,
     )
     R, t = R2 @ R1, R2 @ t1 + t2
-    final = placed.points[ref_moving] @ R2.T + t2
-    _, idx = ref_tree.query(final, workers=query_workers())
-    res = np.einsum("ij,ij->i", final - ref_p[idx], ref_n[idx])
-    if reference_reject_sigmas is not None:
-        res = res[robust_inliers(res, reference_reject_sigmas)]
+    res = _reference_residuals(
+        placed.points[ref_moving] @ R2.T + t2, ref_p, ref_n, ref_tree, reference_reject_sigmas
+    )
     return Alignment(
         rotation=R,
         translation_mm=t,

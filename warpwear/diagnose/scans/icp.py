@@ -98,6 +98,18 @@ class ICPInfo:
     """Period of the pairing cycle the iteration ended in (0: it converged by its step; see :func:`icp`)."""
 
 
+def _pairs(tree, fix, nrm, x, keep: int, reject_sigmas):
+    """One ICP pairing: the nearest fixed point of each moving point ``x``, the normals there, the
+    point-to-plane residuals [mm] and the pairs kept (sorted: the ``keep`` smallest, or the robust inliers
+    with ``reject_sigmas``)."""
+    _, idx = tree.query(x, workers=query_workers())
+    n = nrm[idx]
+    r = np.einsum("ij,ij->i", x - fix[idx], n)
+    if reject_sigmas is not None:
+        return idx, n, r, robust_inliers(r, reject_sigmas)
+    return idx, n, r, np.sort(np.argpartition(np.abs(r), keep - 1)[:keep] if keep < len(r) else np.arange(len(r)))
+
+
 def icp(
     moving_points: np.ndarray,
     fixed_points: np.ndarray,
@@ -151,22 +163,13 @@ def icp(
     R, t = _init_transform(init)
     c = fix.mean(axis=0) if center is None else np.asarray(center, dtype=np.float64)
     keep = int(max(len(free) + 1, round(trim * len(mov))))
-    converged = False
-    step = math.inf
-    iterations = 0
+    converged, step, iterations, period = False, math.inf, 0, 0
     seen: list[tuple[bytes, np.ndarray, np.ndarray, float, float]] = []  # pairing, pose, rms, step
-    period = 0
     for _ in range(max_iterations):
         iterations += 1
         x = mov @ R.T + t
-        _, idx = tree.query(x, workers=query_workers())
-        n = nrm[idx]
-        r = np.einsum("ij,ij->i", x - fix[idx], n)
-        if reject_sigmas is not None:
-            sel = robust_inliers(r, reject_sigmas)
-            keep = len(sel)
-        else:
-            sel = np.sort(np.argpartition(np.abs(r), keep - 1)[:keep] if keep < len(r) else np.arange(len(r)))
+        idx, n, r, sel = _pairs(tree, fix, nrm, x, keep, reject_sigmas)
+        keep = len(sel) if reject_sigmas is not None else keep
         pairing = sel.tobytes() + idx[sel].tobytes()
         rms_now = float(np.sqrt(np.mean(r[sel] ** 2)))
         cyc = _cycle(seen, pairing, max(tol, CYCLE_RMS_FRACTION * rms_now))
@@ -176,8 +179,7 @@ def icp(
             break
         Rinc, shift, step = _point_to_plane_step(x[sel] - c, n[sel], r[sel], free)
         seen = [*seen[-(CYCLE_MEMORY - 1) :], (pairing, R, t, rms_now, step)]
-        R = Rinc @ R
-        t = Rinc @ (t - c) + c + shift
+        R, t = Rinc @ R, Rinc @ (t - c) + c + shift
         if step < tol:
             converged = True
             break
