@@ -48,17 +48,17 @@ class DiagnoseOptions:
     scan processing's low read of the deep nodes (3-7 %); kept with ``scan_read``, which models that read,
     because the identification study ran with it (lead: it can probably come down)."""
     scan_read: bool = True
-    """Compare the model's deviation with a scanned map as the scan chain reads it (its local plane fits
-    through the after-scan's points, :class:`~warpwear.diagnose.scans.ReadOperator`) instead of node by
-    node (``False``). Node by node, the creep magnitude takes the plane fits' low read of the deepest nodes
-    (3-7 %) for physics: in the identification study it was fitted 9-29 % of its departure from 1 low (11
-    of 20 within 20 %), read as scanned within 20 % in 20 of 20 (README); on the tests' sparser scans
-    (15,000 points) a creep scale of 4.61 was fitted 19-23 % of its departure low node by node in four
-    bundles (``WARPWEAR_TEST_SEED=7814`` failed ``tests/test_diagnose.py`` so), 4-6 % read as scanned; one
-    of 3.0, 22-25 % against -1 to +4 % (``studies/creep_scan_read.py``, 2026-12-18). Off by default until then, for a malposition's ML offset fitted 0.52 mm against 0.76 mm
-    read as scanned at ``WARPWEAR_TEST_SEED=91731`` (the repeatability test); on the code of 2026-12-18
-    that bundle gives 0.743 mm read as scanned, 0.726 mm node by node. A map given as ``deviation.csv`` is
-    compared node by node either way."""
+    """Compare the model's deviation with a scanned map as the scan chain reads it (its local plane fits through
+    the after-scan's points, :class:`~warpwear.diagnose.scans.ReadOperator`) instead of node by node
+    (``False``). Node by node, the creep magnitude takes the plane fits' low read of the deepest nodes (3-7 %)
+    for physics: in the identification study it was fitted 9-29 % of its departure from 1 low (11 of 20 within
+    20 %), read as scanned within 20 % in 20 of 20 (README); on the tests' sparser scans (15,000 points) a
+    creep scale of 4.61 was fitted 19-23 % of its departure low node by node in four bundles
+    (``WARPWEAR_TEST_SEED=7814`` failed ``tests/test_diagnose.py`` so), 4-6 % read as scanned; one of 3.0,
+    22-25 % against -1 to +4 % (``studies/creep_scan_read.py``, 2026-12-18). Off by default until then, for a
+    malposition's ML offset fitted 0.52 mm against 0.76 mm read as scanned at ``WARPWEAR_TEST_SEED=91731``
+    (the repeatability test); on the code of 2026-12-18 that bundle gives 0.743 mm read as scanned, 0.726 mm
+    node by node. A map given as ``deviation.csv`` is compared node by node either way."""
     ap_tolerance_mm: float = 0.05
     ie_tolerance_deg: float = 0.1
     significance: float = 1e-3

@@ -14,8 +14,18 @@ import trimesh
 from scipy.spatial import cKDTree
 
 from ..bundle import check_scan_matches
-from .icp import ICPInfo, _axis_candidates, _best_candidate, _dense, _moments, _subsample, icp, robust_inliers
-from .io import ScanAlignmentError, ScanData, query_workers
+from .icp import (
+    ICPInfo,
+    _axis_candidates,
+    _best_candidate,
+    _dense,
+    _moments,
+    _subsample,
+    icp,
+    point_to_plane,
+    robust_inliers,
+)
+from .io import ScanAlignmentError, ScanData
 
 __all__ = [
     "reference_plane_covariance",
@@ -88,14 +98,6 @@ class Alignment:
         return scan.transformed(self.rotation, self.translation_mm)
 
 
-def _reference_residuals(points, ref_p, ref_n, tree, reject_sigmas) -> np.ndarray:
-    """Point-to-plane residuals [mm] of the reference points as stage 2 placed them, at their nearest fixed
-    points (the pairs within ``reject_sigmas`` robust standard deviations only, where it is given)."""
-    _, idx = tree.query(points, workers=query_workers())
-    res = np.einsum("ij,ij->i", points - ref_p[idx], ref_n[idx])
-    return res if reject_sigmas is None else res[robust_inliers(res, reject_sigmas)]
-
-
 def align_scans(
     before: ScanData,
     after: ScanData,
@@ -164,9 +166,9 @@ def align_scans(
         fixed_tree=ref_tree,
     )
     R, t = R2 @ R1, R2 @ t1 + t2
-    res = _reference_residuals(
-        placed.points[ref_moving] @ R2.T + t2, ref_p, ref_n, ref_tree, reference_reject_sigmas
-    )
+    _, res = point_to_plane(placed.points[ref_moving] @ R2.T + t2, ref_p, ref_n, ref_tree)
+    if reference_reject_sigmas is not None:
+        res = res[robust_inliers(res, reference_reject_sigmas)]
     return Alignment(
         rotation=R,
         translation_mm=t,
@@ -236,8 +238,7 @@ def register_to_model(
         mov, fix_p, fix_n, init=best, max_iterations=max_iterations, tol=tol, trim=trim, fixed_tree=tree
     )
     x = scan.points @ R.T + t
-    _, idx = tree.query(x, workers=query_workers())
-    full_rms = float(np.sqrt(np.mean(np.einsum("ij,ij->i", x - fix_p[idx], fix_n[idx]) ** 2)))
+    full_rms = float(np.sqrt(np.mean(point_to_plane(x, fix_p, fix_n, tree)[1] ** 2)))
     if info.rms_mm > max_rms_mm:
         raise ScanAlignmentError(
             f"{scan.source or 'scan'}: registered to the model with an RMS of {info.rms_mm:.3g} mm (> "

@@ -98,13 +98,19 @@ class ICPInfo:
     """Period of the pairing cycle the iteration ended in (0: it converged by its step; see :func:`icp`)."""
 
 
+def point_to_plane(x: np.ndarray, fix: np.ndarray, nrm: np.ndarray, tree: cKDTree):
+    """The nearest fixed point of each point ``x`` (its index into ``fix``, ``tree`` the tree of ``fix``) and
+    the point-to-plane residual there, ``n . (x - q)`` [mm]: ``(idx, r)``."""
+    _, idx = tree.query(x, workers=query_workers())
+    return idx, np.einsum("ij,ij->i", x - fix[idx], nrm[idx])
+
+
 def _pairs(tree, fix, nrm, x, keep: int, reject_sigmas):
     """One ICP pairing: the nearest fixed point of each moving point ``x``, the normals there, the
     point-to-plane residuals [mm] and the pairs kept (sorted: the ``keep`` smallest, or the robust inliers
     with ``reject_sigmas``)."""
-    _, idx = tree.query(x, workers=query_workers())
+    idx, r = point_to_plane(x, fix, nrm, tree)
     n = nrm[idx]
-    r = np.einsum("ij,ij->i", x - fix[idx], n)
     if reject_sigmas is not None:
         return idx, n, r, robust_inliers(r, reject_sigmas)
     return idx, n, r, np.sort(np.argpartition(np.abs(r), keep - 1)[:keep] if keep < len(r) else np.arange(len(r)))
@@ -202,8 +208,7 @@ def robust_inliers(r: np.ndarray, sigmas: float) -> np.ndarray:
 
 def _trimmed_rms(x: np.ndarray, fix: np.ndarray, nrm: np.ndarray, tree: cKDTree, keep: int) -> float:
     """RMS of the ``keep`` smallest point-to-plane distances of the points ``x`` to the fixed surface [mm]."""
-    _, idx = tree.query(x, workers=query_workers())
-    r = np.abs(np.einsum("ij,ij->i", x - fix[idx], nrm[idx]))
+    r = np.abs(point_to_plane(x, fix, nrm, tree)[1])
     kept = np.partition(r, keep - 1)[:keep] if keep < len(r) else r
     return float(np.sqrt(np.mean(kept**2)))
 
